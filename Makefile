@@ -1,0 +1,40 @@
+# phagompi: two commands from a bare Debian machine.
+#   make test   -- set up (once), then the serial tests and the MPI tests on 2 ranks
+#   make demo   -- set up (once), then the built-in demo scene on 2 ranks
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+NP ?= 2
+STAMP := $(VENV)/.setup-done
+# each rank is one process with one thread; MPICH's mpirun needs no flags as root or on 2 cores
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+
+.PHONY: setup test test-serial test-mpi demo bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml tools/setup.sh
+	bash tools/setup.sh
+	touch $@
+
+test: setup
+	$(MAKE) --no-print-directory test-serial
+	$(MAKE) --no-print-directory test-mpi
+
+test-serial: setup
+	$(PY) -m pytest --with-mpi -q
+
+# -m mpi4py: an uncaught exception on one rank aborts the job; tests/conftest.py aborts on a
+# failed assert and fails the session when no MPI test ran; timeout is a last resort
+test-mpi: setup
+	timeout 1800 mpirun -n $(NP) $(PY) -m mpi4py -m pytest --with-mpi -m mpi -q -p no:cacheprovider
+
+demo: setup
+	mpirun -n $(NP) $(VENV)/bin/phagompi demo
+
+bench: setup
+	$(VENV)/bin/phagompi bench fft --n 128
+
+clean:
+	rm -rf $(VENV) .pytest_cache src/*.egg-info

@@ -1,0 +1,2 @@
+"""phagompi."""
+__version__ = "0.1.0"

@@ -1,0 +1,118 @@
+"""The ``phagompi`` command line.  Same command on one core and under ``mpirun -n N``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from mpi4py import MPI
+
+
+def _print0(*args, **kw):
+    if MPI.COMM_WORLD.Get_rank() == 0:
+        print(*args, **kw, flush=True)
+
+
+def cmd_info(args):
+    import h5py
+    import mpi4py
+    import numpy
+
+    from . import __version__
+    from .grid import Grid
+
+    comm = MPI.COMM_WORLD
+    g = Grid(args.n, args.dx)
+    _print0(f"phagompi {__version__}")
+    _print0(f"python {sys.version.split()[0]}, numpy {numpy.__version__}, mpi4py {mpi4py.__version__}, "
+            f"h5py {h5py.__version__} (parallel HDF5: {h5py.get_config().mpi})")
+    _print0(f"MPI: {MPI.Get_library_version().splitlines()[0].strip()}, {comm.Get_size()} rank(s)")
+    _print0(g.describe())
+    blocks = comm.gather((g.real.offset, g.real.shape, g.spectral_slices), root=0)
+    if comm.Get_rank() == 0:
+        for r, (off, shape, spec) in enumerate(blocks):
+            print(f"  rank {r}: real block {shape} at {off}, spectral "
+                  f"{tuple((s.start, s.stop) for s in spec)}")
+    return 0
+
+
+def cmd_bench_fft(args):
+    from .benchmarks import time_transforms
+
+    rows = time_transforms(args.n, repeat=args.repeat, dtypes=args.dtype,
+                           decompositions=args.decomposition)
+    _print0(f"forward+backward real-to-complex transform, {MPI.COMM_WORLD.Get_size()} rank(s), "
+            f"median of {args.repeat}")
+    _print0(f"{'n':>6} {'dtype':>8} {'decomp':>7} {'ms (median)':>12} {'ms (min)':>9}")
+    for r in rows:
+        _print0(f"{r['n']:>6} {r['dtype']:>8} {r['decomposition']:>7} {r['median_ms']:12.1f} "
+                f"{r['min_ms']:9.1f}")
+    return 0
+
+
+def cmd_demo(args):
+    """Until the model lands: an honest check of the distributed core (diffusion of a mode)."""
+    import numpy as np
+
+    from .grid import Grid
+    from .operators import Operators
+
+    g = Grid(args.n, 0.8)
+    ops = Operators(g)
+    x, y, z = g.coordinates()
+    L = g.lengths
+    u = 1.0 + np.cos(2 * np.pi * x / L[0]) * np.cos(2 * np.pi * 2 * y / L[1]) + 0 * z
+    k2 = (2 * np.pi / L[0]) ** 2 + (2 * np.pi * 2 / L[1]) ** 2
+    D, dt, steps = 0.5, 0.05, 40
+    prop = ops.diffusion_propagator(D, dt)
+    u_hat = g.forward(u)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        u_hat *= prop
+    t = dt * steps
+    got = g.backward(u_hat)
+    exact = 1.0 + np.exp(-D * k2 * t) * (u - 1.0)
+    _print0(g.describe())
+    _print0(f"diffusion D={D} of a cos mode to t={t}: max error {g.norm_inf(got - exact):.2e}, "
+            f"Int u = {g.integral(got):.6f} (box volume {g.volume:.6f}), "
+            f"{(time.perf_counter() - t0) * 1e3:.1f} ms")
+    return 0
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="phagompi", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("info", help="versions, MPI library and the decomposition of a grid")
+    s.add_argument("--n", type=int, nargs="+", default=[32])
+    s.add_argument("--dx", type=float, default=0.8)
+    s.set_defaults(func=cmd_info)
+
+    b = sub.add_parser("bench", help="benchmarks")
+    bsub = b.add_subparsers(dest="bench", required=True)
+    f = bsub.add_parser("fft", help="time a forward+backward transform")
+    f.add_argument("--n", type=int, nargs="+", default=[128])
+    f.add_argument("--repeat", type=int, default=5)
+    f.add_argument("--dtype", nargs="+", default=["float64"], choices=["float64", "float32"])
+    f.add_argument("--decomposition", nargs="+", default=["pencil"], choices=["pencil", "slab"])
+    f.set_defaults(func=cmd_bench_fft)
+
+    d = sub.add_parser("demo", help="the built-in demonstration")
+    d.add_argument("--n", type=int, default=32)
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        # bad input: one line naming the field, exit status 2
+        _print0(f"phagompi: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

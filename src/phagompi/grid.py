@@ -1,0 +1,372 @@
+"""The periodic box: global shape and spacing, the distributed transform, local arrays.
+
+A :class:`Grid` owns everything that knows about the decomposition and the transforms, so
+that the operators and the physics are written as if serial:
+
+* the global shape ``(Nx, Ny, Nz)`` (non-cubic allowed) and spacing ``dx`` (one or three
+  values, in microns), the box ``L = N * dx`` with points ``x_i = i * dx``;
+* the mpi4py-fft ``PFFT`` plan: real-to-complex, FFTW backend, pencil decomposition by default
+  (``decomposition="slab"`` or an explicit processor grid allowed), ``collapse=True``, fixed
+  ``FFTW_ESTIMATE`` plans by default so that runs repeat bit for bit;
+* the local real block and local spectral pencil with their global offsets, and the
+  wavenumbers of the local pencil;
+* the dealiasing mode: ``"none"``, ``"2/3"`` (spectral truncation applied by every forward
+  transform) or ``"3/2"`` (nonlinear products evaluated on a grid padded by 3/2);
+* global reductions through ``allreduce``.
+
+Spectral coefficients are normalised so that ``u_hat[0,0,0]`` is the mean of ``u``.
+Only :meth:`Grid.gather` ever assembles a whole field on one rank; it exists for small tests
+and diagnostics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy
+from mpi4py import MPI
+
+from .backend import Backend, get_backend, real_and_complex
+
+DECOMPOSITIONS = ("pencil", "slab")
+DEALIAS_MODES = ("none", "2/3", "3/2")
+PLANNERS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT")
+
+
+def _three(value, name, kind):
+    """Expand a scalar to three values and check each one."""
+    vals = tuple(value) if isinstance(value, (tuple, list, numpy.ndarray)) else (value,) * 3
+    if len(vals) == 1:
+        vals = vals * 3
+    if len(vals) != 3:
+        raise ValueError(f"{name} = {value!r}: give one value or three")
+    out = tuple(kind(v) for v in vals)
+    return out
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One distributed real-space layout (the grid itself, or its 3/2-padded twin).
+
+    Attributes are local to this rank: ``shape`` of the local block, ``slices`` into the global
+    array, ``offset`` (the global index of the first local point), and the global ``global_shape``
+    and spacing ``dx`` of this layout.
+    """
+
+    global_shape: tuple
+    dx: tuple
+    shape: tuple
+    slices: tuple
+
+    @property
+    def offset(self):
+        return tuple(s.start for s in self.slices)
+
+    @property
+    def cell_volume(self):
+        return self.dx[0] * self.dx[1] * self.dx[2]
+
+
+class Grid:
+    """A periodic box distributed over the ranks of ``comm``.
+
+    Parameters
+    ----------
+    shape : int or 3 ints -- global number of points per axis (each >= 4).
+    dx : float or 3 floats -- spacing per axis, microns (> 0).
+    comm : MPI communicator, default ``COMM_WORLD``.
+    dtype : "float64" (default) or "float32".
+    decomposition : "pencil" (default), "slab", or a tuple of processor counts per axis
+        for the first two axes (e.g. ``(2, 1)``).
+    dealias : "none" (default), "2/3" or "3/2".
+    backend : "numpy" (default) or "cupy" (one GPU, one rank).
+    planner : FFTW planner effort; "FFTW_ESTIMATE" (default) gives repeatable plans.
+    """
+
+    def __init__(self, shape, dx, comm=None, dtype="float64", decomposition="pencil",
+                 dealias="none", backend="numpy", planner="FFTW_ESTIMATE"):
+        self.comm = MPI.COMM_WORLD if comm is None else comm
+        self.shape = _three(shape, "grid.n", int)
+        if min(self.shape) < 4:
+            raise ValueError(f"grid.n = {shape!r}: every axis needs at least 4 points")
+        self.dx = _three(dx, "grid.dx", float)
+        if min(self.dx) <= 0 or not all(numpy.isfinite(self.dx)):
+            raise ValueError(f"grid.dx = {dx!r}: must be positive and finite")
+        self.lengths = tuple(n * h for n, h in zip(self.shape, self.dx))
+        self.dtype_name = dtype
+        self.real_dtype, self.complex_dtype = real_and_complex(dtype)
+        if dealias not in DEALIAS_MODES:
+            raise ValueError(f"numerics.dealias = {dealias!r}: allowed values are {DEALIAS_MODES}")
+        self.dealias = dealias
+        if planner not in PLANNERS:
+            raise ValueError(f"numerics.fftw_planner = {planner!r}: allowed values are {PLANNERS}")
+        self.backend: Backend = get_backend(backend)
+        self.xp = self.backend.xp
+        self.decomposition = decomposition
+
+        if self.backend.name == "numpy":
+            # the padded plan cannot collapse axes; both plans must share one spectral pencil
+            self._fft = _make_pfft(self.comm, self.shape, self.real_dtype, decomposition, planner,
+                                   padding=None, collapse=(dealias != "3/2"))
+            self._fft_pad = (_make_pfft(self.comm, self.shape, self.real_dtype, decomposition,
+                                        planner, padding=1.5) if dealias == "3/2" else None)
+        else:
+            if self.comm.Get_size() != 1:
+                raise ValueError("numerics.backend = 'cupy' runs on one rank; "
+                                 f"this run has {self.comm.Get_size()}")
+            self._fft = _CupyFFT(self.xp, self.shape, self.real_dtype, padding=None)
+            self._fft_pad = (_CupyFFT(self.xp, self.shape, self.real_dtype, padding=1.5)
+                             if dealias == "3/2" else None)
+
+        self.real = Layout(self.shape, self.dx, tuple(self._fft.shape(False)),
+                           tuple(self._fft.local_slice(False)))
+        self.spectral_shape = tuple(self._fft.global_shape(True))
+        self.spectral_local_shape = tuple(self._fft.shape(True))
+        self.spectral_slices = tuple(self._fft.local_slice(True))
+        if self._fft_pad is not None:
+            pshape = tuple(self._fft_pad.global_shape(False))
+            pdx = tuple(L / n for L, n in zip(self.lengths, pshape))
+            self.physical = Layout(pshape, pdx, tuple(self._fft_pad.shape(False)),
+                                   tuple(self._fft_pad.local_slice(False)))
+            if tuple(self._fft_pad.local_slice(True)) != self.spectral_slices:
+                raise RuntimeError("padded and unpadded plans disagree on the spectral pencil")
+        else:
+            self.physical = self.real
+        self._build_wavenumbers()
+
+    # ------------------------------------------------------------------ description
+    @property
+    def rank(self):
+        return self.comm.Get_rank()
+
+    @property
+    def size(self):
+        return self.comm.Get_size()
+
+    @property
+    def volume(self):
+        """Box volume, micron^3."""
+        return self.lengths[0] * self.lengths[1] * self.lengths[2]
+
+    def describe(self):
+        """One line: shape, spacing, ranks, decomposition, dtype, dealiasing."""
+        procs = (self._fft.subcomm_sizes() if hasattr(self._fft, "subcomm_sizes")
+                 else _subcomm_sizes(self._fft))
+        return (f"grid {self.shape[0]}x{self.shape[1]}x{self.shape[2]}, dx "
+                f"{'x'.join(f'{h:g}' for h in self.dx)} um, box "
+                f"{'x'.join(f'{L:g}' for L in self.lengths)} um, {self.size} rank(s) as "
+                f"{'x'.join(map(str, procs))}, {self.dtype_name}, {self.backend.name}, "
+                f"dealias {self.dealias}")
+
+    # ------------------------------------------------------------------ arrays
+    def zeros(self, layout=None):
+        """A zeroed local real array on ``layout`` (default: the physical layout)."""
+        layout = self.physical if layout is None else layout
+        return self.xp.zeros(layout.shape, dtype=self.real_dtype)
+
+    def zeros_spectral(self):
+        """A zeroed local spectral array."""
+        return self.xp.zeros(self.spectral_local_shape, dtype=self.complex_dtype)
+
+    def coordinates(self, layout=None):
+        """Local point coordinates ``(x, y, z)`` in microns, broadcastable to the local block."""
+        layout = self.physical if layout is None else layout
+        out = []
+        for axis in range(3):
+            sl = layout.slices[axis]
+            c = numpy.arange(sl.start, sl.stop, dtype=numpy.float64) * layout.dx[axis]
+            shape = [1, 1, 1]
+            shape[axis] = c.size
+            out.append(self.backend.from_host(c.reshape(shape).astype(self.real_dtype)))
+        return tuple(out)
+
+    def local_part(self, global_array, layout=None):
+        """This rank's block of a global (host) array every rank holds; for tests and set-up."""
+        layout = self.real if layout is None else layout
+        block = numpy.ascontiguousarray(numpy.asarray(global_array)[layout.slices])
+        return self.backend.from_host(block.astype(self.real_dtype))
+
+    def gather(self, a, root=0, layout=None):
+        """Assemble the global real array on ``root`` (None elsewhere).
+
+        The only place a full field reaches one rank: use it for small tests and diagnostics,
+        never inside a time step.
+        """
+        layout = self.real if layout is None else layout
+        pieces = self.comm.gather((layout.slices, self.backend.to_host(a)), root=root)
+        if self.rank != root:
+            return None
+        full = numpy.empty(layout.global_shape, dtype=numpy.asarray(pieces[0][1]).dtype)
+        for slices, block in pieces:
+            full[slices] = block
+        return full
+
+    # ------------------------------------------------------------------ transforms
+    def forward(self, u, out=None):
+        """Spectral coefficients of the physical-layout array ``u`` (2/3 mask applied)."""
+        fft = self._fft_pad if self._fft_pad is not None else self._fft
+        out = self.zeros_spectral() if out is None else out
+        fft.forward(u, out, normalize=True)
+        if self.dealias == "2/3":
+            out *= self.dealias_mask
+        return out
+
+    def backward(self, u_hat, out=None):
+        """Physical-layout values of ``u_hat`` (on the padded grid when dealias = 3/2)."""
+        fft = self._fft_pad if self._fft_pad is not None else self._fft
+        out = self.zeros(self.physical) if out is None else out
+        fft.backward(u_hat, out)
+        return out
+
+    def forward_real(self, u, out=None):
+        """Spectral coefficients of an array on the unpadded real layout (no mask)."""
+        out = self.zeros_spectral() if out is None else out
+        self._fft.forward(u, out, normalize=True)
+        return out
+
+    def backward_real(self, u_hat, out=None):
+        """Values of ``u_hat`` on the unpadded real layout (for output and checkpoints)."""
+        out = self.zeros(self.real) if out is None else out
+        self._fft.backward(u_hat, out)
+        return out
+
+    # ------------------------------------------------------------------ wavenumbers
+    def _build_wavenumbers(self):
+        ks, ks_odd, masks = [], [], []
+        for axis in range(3):
+            n, L = self.shape[axis], self.lengths[axis]
+            if axis == 2:
+                m = numpy.arange(n // 2 + 1, dtype=numpy.float64)
+            else:
+                m = numpy.fft.fftfreq(n, 1.0 / n)
+            k = 2.0 * numpy.pi / L * m
+            k_odd = k.copy()
+            if n % 2 == 0:
+                k_odd[numpy.abs(m) == n // 2] = 0.0  # odd derivatives of the Nyquist mode vanish
+            sl = self.spectral_slices[axis]
+            shape = [1, 1, 1]
+            shape[axis] = sl.stop - sl.start
+            ks.append(self.backend.from_host(k[sl].reshape(shape).astype(self.real_dtype)))
+            ks_odd.append(self.backend.from_host(k_odd[sl].reshape(shape).astype(self.real_dtype)))
+            masks.append((numpy.abs(m[sl]) < n / 3.0).reshape(shape))
+        #: wavenumbers of the local spectral pencil, 1/micron, broadcastable
+        self.k = tuple(ks)
+        #: the same with the Nyquist modes zeroed, for first derivatives
+        self.k_odd = tuple(ks_odd)
+        self.k2 = self.k[0] ** 2 + self.k[1] ** 2 + self.k[2] ** 2
+        mask = masks[0] & masks[1] & masks[2]
+        self.dealias_mask = self.backend.from_host(mask.astype(self.real_dtype))
+        # rfft stores modes 1..N/2-1 of the last axis once for the pair (m, -m): weight 2
+        w = numpy.full(self.shape[2] // 2 + 1, 2.0)
+        w[0] = 1.0
+        if self.shape[2] % 2 == 0:
+            w[-1] = 1.0
+        sl = self.spectral_slices[2]
+        self._hermitian_weight = self.backend.from_host(w[sl].reshape(1, 1, -1))
+
+    # ------------------------------------------------------------------ reductions
+    def sum(self, a):
+        """Global sum of a local array (float64 accumulation)."""
+        local = float(self.xp.sum(a, dtype=numpy.float64))
+        return self.comm.allreduce(local, op=MPI.SUM)
+
+    def integral(self, a, layout=None):
+        """Global integral of a physical-layout array, micron^3 times its unit."""
+        layout = self.physical if layout is None else layout
+        return self.sum(a) * layout.cell_volume
+
+    def mean(self, a, layout=None):
+        layout = self.physical if layout is None else layout
+        n = layout.global_shape[0] * layout.global_shape[1] * layout.global_shape[2]
+        return self.sum(a) / n
+
+    def min(self, a):
+        return self.comm.allreduce(float(self.xp.min(a)), op=MPI.MIN)
+
+    def max(self, a):
+        return self.comm.allreduce(float(self.xp.max(a)), op=MPI.MAX)
+
+    def norm_inf(self, a):
+        """max |a| over the whole box."""
+        return self.comm.allreduce(float(self.xp.max(self.xp.abs(a))), op=MPI.MAX)
+
+    def norm2(self, a, layout=None):
+        """L2 norm sqrt(Int a^2 dV) over the box."""
+        return self.integral(a * a, layout) ** 0.5
+
+    def spectral_sum_squares(self, u_hat):
+        """sum over all modes of |u_hat|^2 (= mean of u^2 by Parseval), Hermitian pairs counted."""
+        xp = self.xp
+        local = float(xp.sum(self._hermitian_weight * (u_hat.real ** 2 + u_hat.imag ** 2),
+                             dtype=numpy.float64))
+        return self.comm.allreduce(local, op=MPI.SUM)
+
+    def all_finite(self, a):
+        """True on every rank when ``a`` is finite on every rank."""
+        ok = bool(self.xp.all(self.xp.isfinite(a)))
+        return self.comm.allreduce(ok, op=MPI.LAND)
+
+
+def _make_pfft(comm, shape, real_dtype, decomposition, planner, padding, collapse=False):
+    from mpi4py_fft import PFFT  # noqa: PLC0415 (heavy import, numpy backend only)
+
+    kw = dict(axes=(0, 1, 2), dtype=real_dtype, collapse=collapse, backend="fftw",
+              planner_effort=planner)
+    if padding is not None:
+        kw["padding"] = [padding] * 3
+    if decomposition == "pencil":
+        pass
+    elif decomposition == "slab":
+        kw["grid"] = (-1,)
+    elif isinstance(decomposition, (tuple, list)) and len(decomposition) == 2:
+        p0, p1 = (int(v) for v in decomposition)
+        if p0 * p1 != comm.Get_size():
+            raise ValueError(f"numerics.decomposition = {tuple(decomposition)}: the product must "
+                             f"equal the number of ranks ({comm.Get_size()})")
+        kw["grid"] = (p0, p1)
+    else:
+        raise ValueError(f"numerics.decomposition = {decomposition!r}: allowed values are "
+                         "'pencil', 'slab' or two processor counts [p0, p1]")
+    nproc = comm.Get_size()
+    if nproc > shape[0] or (decomposition == "pencil" and nproc > shape[0] * shape[1]):
+        raise ValueError(f"grid.n = {shape}: too few points for {nproc} ranks")
+    return PFFT(comm, shape, **kw)
+
+
+def _subcomm_sizes(fft):
+    sub = getattr(fft, "subcomm", None)
+    if sub is None:
+        return (1, 1, 1)
+    return tuple(c.Get_size() for c in sub)
+
+
+class _CupyFFT:
+    """Single-GPU stand-in for PFFT with the same small interface (one rank, no padding yet)."""
+
+    def __init__(self, xp, shape, real_dtype, padding=None):
+        if padding is not None:
+            raise ValueError("numerics.dealias = '3/2' is not yet available on the cupy backend")
+        self.xp = xp
+        self._shape = tuple(shape)
+        self._n = float(numpy.prod(shape))
+        self._spec = (shape[0], shape[1], shape[2] // 2 + 1)
+
+    def shape(self, forward_output=True):
+        return self._spec if forward_output else self._shape
+
+    def global_shape(self, forward_output=False):
+        return self.shape(forward_output)
+
+    def local_slice(self, forward_output=True):
+        return tuple(slice(0, n) for n in self.shape(forward_output))
+
+    def subcomm_sizes(self):
+        return (1, 1, 1)
+
+    def forward(self, u, out, normalize=True):
+        out[...] = self.xp.fft.rfftn(u) / self._n
+        return out
+
+    def backward(self, u_hat, out):
+        out[...] = self.xp.fft.irfftn(u_hat * self._n, s=self._shape)
+        return out

@@ -1,0 +1,69 @@
+"""Spectral differential operators on a :class:`~phagompi.grid.Grid`, written once.
+
+All operators act on spectral coefficients (the local pencil) and use only the grid's array
+module, so they run unchanged on every backend and every decomposition.  Conventions:
+
+* ``gradient`` uses ``i k`` with the Nyquist mode of each even axis set to zero (the
+  derivative of a real field's Nyquist mode is not representable), ``laplacian`` uses ``-|k|^2``
+  with the Nyquist modes kept;
+* ``helmholtz_solve(rhs_hat, a, b)`` solves ``(a - b Laplacian) u = rhs`` exactly, the implicit
+  step of every diffusion term (``a > 0`` or the mean mode is left as ``rhs/a``);
+* ``diffusion_propagator(D, dt)`` is ``exp(-D |k|^2 dt)``, the exact diffusion step.
+"""
+
+from __future__ import annotations
+
+
+class Operators:
+    """Gradient, divergence, Laplacian and implicit solves for one grid."""
+
+    def __init__(self, grid):
+        self.grid = grid
+        self.xp = grid.xp
+        kx, ky, kz = grid.k_odd
+        self._ik = (1j * kx, 1j * ky, 1j * kz)
+
+    # ---------------------------------------------------------------- spectral -> spectral
+    def gradient_hat(self, u_hat, out=None):
+        """Spectral components of grad u: ``(i kx u, i ky u, i kz u)``."""
+        if out is None:
+            return tuple(ik * u_hat for ik in self._ik)
+        for o, ik in zip(out, self._ik):
+            self.xp.multiply(ik, u_hat, out=o)
+        return out
+
+    def divergence_hat(self, v_hat):
+        """Spectral div v of a vector given by its three spectral components."""
+        ikx, iky, ikz = self._ik
+        return ikx * v_hat[0] + iky * v_hat[1] + ikz * v_hat[2]
+
+    def laplacian_hat(self, u_hat):
+        """Spectral Laplacian ``-|k|^2 u_hat``."""
+        return -self.grid.k2 * u_hat
+
+    def helmholtz_solve(self, rhs_hat, a, b):
+        """Solve ``(a - b Laplacian) u = rhs`` in spectral space; a, b scalars, a + b k^2 > 0."""
+        return rhs_hat / (a + b * self.grid.k2)
+
+    def diffusion_propagator(self, D, dt):
+        """``exp(-D |k|^2 dt)``: the exact solution operator of ``du/dt = D Laplacian u``."""
+        return self.xp.exp(-D * dt * self.grid.k2)
+
+    # ---------------------------------------------------------------- with the physical grid
+    def gradient(self, u_hat, out=None):
+        """grad u on the physical layout: three real arrays (allocated unless ``out`` given)."""
+        g = self.grid
+        out = tuple(g.zeros() for _ in range(3)) if out is None else out
+        for o, ik in zip(out, self._ik):
+            g.backward(ik * u_hat, o)
+        return out
+
+    def divergence(self, v):
+        """Spectral div v of a vector given by three physical-layout arrays."""
+        g = self.grid
+        ikx, iky, ikz = self._ik
+        return ikx * g.forward(v[0]) + iky * g.forward(v[1]) + ikz * g.forward(v[2])
+
+    def laplacian(self, u_hat, out=None):
+        """Laplacian of u on the physical layout."""
+        return self.grid.backward(self.laplacian_hat(u_hat), out)
