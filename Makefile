@@ -31,7 +31,7 @@ test-mpi: setup
 	timeout 1800 mpirun -n $(NP) $(PY) -m mpi4py -m pytest --with-mpi -m mpi -q -p no:cacheprovider
 
 demo: setup
-	mpirun -n $(NP) $(VENV)/bin/phagompi demo
+	mpirun -n $(NP) $(VENV)/bin/phagompi run demo --overwrite
 
 bench: setup
 	$(VENV)/bin/phagompi bench fft --n 128

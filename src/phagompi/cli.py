@@ -80,6 +80,23 @@ def cmd_demo(args):
     return 0
 
 
+def cmd_scenes(args):
+    import tomllib
+
+    from .scene import builtin_names, builtin_text
+
+    for name in builtin_names():
+        desc = tomllib.loads(builtin_text(name)).get("description", "")
+        _print0(f"{name:16s} {desc}")
+    return 0
+
+
+def cmd_run(args):
+    from .run import run_scene
+
+    return run_scene(args.scene, args.set, args.out, overwrite=args.overwrite)
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="phagompi", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -98,20 +115,42 @@ def build_parser():
     f.add_argument("--decomposition", nargs="+", default=["pencil"], choices=["pencil", "slab"])
     f.set_defaults(func=cmd_bench_fft)
 
-    d = sub.add_parser("demo", help="the built-in demonstration")
+    d = sub.add_parser("check-core", help="diffusion of a cosine mode against its exact solution")
     d.add_argument("--n", type=int, default=32)
     d.set_defaults(func=cmd_demo)
+
+    r = sub.add_parser("run", help="run a scene (a TOML file or a built-in name; default: demo)")
+    r.add_argument("scene", nargs="?", default=None)
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key, e.g. --set grid.n=64 --set particles.0.radius=3")
+    r.add_argument("--out", default=None, help="output directory (default: out/SCENE_NAME)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the outputs of an earlier run in --out")
+    r.set_defaults(func=cmd_run)
+
+    sc = sub.add_parser("scenes", help="list the built-in scenes")
+    sc.set_defaults(func=cmd_scenes)
     return p
 
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    comm = MPI.COMM_WORLD
     try:
         return args.func(args)
-    except ValueError as exc:
-        # bad input: one line naming the field, exit status 2
+    except (ValueError, OSError) as exc:
+        # bad input (raised alike on every rank): one line naming the field, exit status 2
         _print0(f"phagompi: error: {exc}", file=sys.stderr)
         return 2
+    except BaseException:
+        if comm.Get_size() > 1:
+            # one rank alone must not leave the others waiting in a collective
+            import traceback
+            traceback.print_exc()
+            sys.stderr.write(f"[rank {comm.Get_rank()}] aborting the MPI job\n")
+            sys.stderr.flush()
+            comm.Abort(1)
+        raise
 
 
 if __name__ == "__main__":

@@ -1,0 +1,117 @@
+"""From a resolved scene to a ready problem: grid, operators, static bodies, model, state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy
+
+from .geometry import Substrate, place_particle
+from .grid import Grid
+from .model import Body, Parameters, PhagocytosisModel
+from .operators import Operators
+from .scene import SceneError
+from .static_fields import interface_width, relax_indicator, tanh_sphere
+
+
+@dataclass
+class Problem:
+    scene: dict
+    grid: Grid
+    ops: Operators
+    model: PhagocytosisModel
+    state: list
+    cell_center: numpy.ndarray
+    pending: list          # particle indices presented later (appear_time > 0)
+
+
+def make_grid(scene, comm=None):
+    g, n = scene["grid"], scene["numerics"]
+    return Grid(g["n"], g["dx"], comm=comm, dtype=n["dtype"], decomposition=n["decomposition"],
+                dealias=n["dealias"], backend=n["backend"])
+
+
+def cell_center_of(scene, grid):
+    c = scene["cell"]["center"]
+    return numpy.asarray(c if c is not None else [0.5 * L for L in grid.lengths], dtype=float)
+
+
+def _check_inside(grid, name, center, radius, margin):
+    for axis in range(3):
+        lo, hi = center[axis] - radius - margin, center[axis] + radius + margin
+        if lo < 0 or hi > grid.lengths[axis]:
+            raise SceneError(f"{name} (centre {numpy.round(center, 2).tolist()}, reach {radius:.3g} um) "
+                             f"does not fit in the box {list(grid.lengths)} um with a margin of "
+                             f"{margin:.2g} um; enlarge grid.n or move it")
+
+
+def make_particle_body(scene, grid, ops, index, cell_center, cell_extent):
+    """Place particle ``index`` against the cell, relax its Phi (and Psi), return its Body."""
+    p = scene["particles"][index]
+    m = scene["model"]
+    shape = place_particle(p, cell_center, cell_extent)
+    margin = interface_width(m["D_phi"])
+    _check_inside(grid, f"particles.{index}", numpy.asarray(p["center"]), shape.bounding_radius(), margin)
+    x, y, z = grid.coordinates()
+    indicator = shape.inside(x, y, z)
+    phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"], m["static_dt"])
+    psi = phi
+    if p["D_psi"] is not None and p["D_psi"] != m["D_phi"]:
+        psi = relax_indicator(grid, ops, indicator, p["D_psi"], m["mu"], m["static_relax_time"],
+                              m["static_dt"])
+    return Body(name=f"particle {index}", kind="particle", Phi=phi, Psi=psi, kappa=p["kappa"],
+                beta=p["beta"], lam=m["lambda"], appear_time=p["appear_time"], index=index)
+
+
+def make_substrate_body(scene, grid, ops):
+    s, m = scene["substrate"], scene["model"]
+    x, y, z = grid.coordinates()
+    indicator = Substrate(s["height"]).inside(x, y, z)
+    phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"], m["static_dt"])
+    return Body(name="substrate", kind="substrate", Phi=phi, Psi=phi, kappa=s["kappa"], beta=s["beta"],
+                lam=s["lambda"])
+
+
+def build(scene, comm=None, grid=None, initial_rho=None, V0=None):
+    """Build the problem of a resolved scene (``initial_rho``/``V0`` override the tanh cell)."""
+    grid = make_grid(scene, comm) if grid is None else grid
+    ops = Operators(grid)
+    m = scene["model"]
+    rc = scene["cell"]["radius"]
+    center = cell_center_of(scene, grid)
+    _check_inside(grid, "the cell", center, rc, interface_width(m["D_rho"]))
+    bodies = []
+    if scene["substrate"]["enabled"]:
+        bodies.append(make_substrate_body(scene, grid, ops))
+    pending = []
+    for i, p in enumerate(scene["particles"]):
+        if p["appear_time"] > 0:
+            pending.append(i)
+        else:
+            bodies.append(make_particle_body(scene, grid, ops, i, center, lambda e: rc))
+    rho = tanh_sphere(grid, center, rc, m["D_rho"]) if initial_rho is None else initial_rho
+    V0 = grid.integral(rho) if V0 is None else V0
+    model = PhagocytosisModel(grid, ops, Parameters.from_scene(m), bodies, V0)
+    if pending and not model.evolve_actin and any(scene["particles"][i]["beta"] > 0 for i in pending):
+        raise SceneError("a particle with beta > 0 is presented later, but model.alpha = 0 and no "
+                         "body present at t = 0 has beta > 0: set model.alpha > 0")
+    state = [grid.forward(rho)]
+    if model.evolve_actin:
+        state += [grid.zeros_spectral() for _ in range(3)]
+    return Problem(scene, grid, ops, model, state, center, pending)
+
+
+def measure_extent(grid, rho, e, radius):
+    """(centre of mass, distance along unit ``e`` to the farthest rho >= 1/2 point within
+    ``radius`` of the axis) of the cell: where a particle presented along ``e`` touches it."""
+    xp = grid.xp
+    x, y, z = grid.coordinates()
+    mass = grid.integral(rho)
+    com = numpy.array([grid.integral(rho * c) / mass for c in (x, y, z)])
+    dx, dy, dz = x - com[0], y - com[1], z - com[2]
+    s = dx * e[0] + dy * e[1] + dz * e[2]
+    off2 = dx * dx + dy * dy + dz * dz - s * s
+    mask = (rho >= 0.5) & (off2 <= radius * radius)
+    local = float(xp.max(xp.where(mask, s, -1e30)))
+    from mpi4py import MPI
+    return com, grid.comm.allreduce(local, op=MPI.MAX)

@@ -1,0 +1,87 @@
+"""Observables of the paper, computed by global reductions.
+
+* ``A_i(t) = Int Phi_i rho / A_full_i``: relative contact area of particle i, A_full_i the
+  overlap of the reference run with that particle at the cell's centre (:mod:`.reference`).
+* ``A``: the mean of the A_i over the particles presented so far.  For two equal beads this is
+  the paper's per-bead ``A_two / 2`` of Fig. 4.
+* ``P(t) = Int |p| / Int rho``: actin per cell volume.  ``P_i`` assigns each point's actin to
+  the body whose nucleation field Psi is largest there (the substrate counts as a body), so the
+  P_i of all bodies add up to P; for one particle P_1 = P.
+* ``volume = Int rho``, ``rho_min``, ``rho_max``; with a substrate ``contact_substrate =
+  Int Phi_s rho`` (an absolute overlap, micron^3: the paper defines no A_full for it).
+"""
+
+from __future__ import annotations
+
+import math
+
+
+class Observables:
+    def __init__(self, problem, a_full):
+        self.problem = problem
+        self.grid = problem.grid
+        self.a_full = dict(a_full)           # particle index -> overlap of the reference
+        scene = problem.scene
+        self.n_particles = len(scene["particles"])
+        self.substrate = scene["substrate"]["enabled"]
+        self.columns = ["t", "A", "P", "volume", "rho_min", "rho_max"]
+        if self.n_particles > 1:
+            for i in range(self.n_particles):
+                self.columns += [f"A_{i + 1}", f"P_{i + 1}"]
+        if self.substrate:
+            self.columns += ["contact_substrate"]
+        self._regions_for = None
+
+    def _regions(self, active):
+        key = tuple(id(b) for b in active)
+        if self._regions_for != key:
+            xp = self.grid.xp
+            self._masks = {}
+            for b in active:
+                m = None
+                for o in active:
+                    if o is b:
+                        continue
+                    cond = (b.Psi > o.Psi) if active.index(o) > active.index(b) else (b.Psi >= o.Psi)
+                    m = cond if m is None else (m & cond)
+                self._masks[id(b)] = m
+            self._regions_for = key
+        return self._masks
+
+    def compute(self, state, t):
+        g, xp = self.grid, self.grid.xp
+        model = self.problem.model
+        rho = g.backward(state[0])
+        volume = g.integral(rho)
+        row = {"t": t, "volume": volume, "rho_min": g.min(rho), "rho_max": g.max(rho)}
+        if model.evolve_actin:
+            pabs = xp.sqrt(sum(g.backward(s) ** 2 for s in state[1:4]))
+            row["P"] = g.integral(pabs) / volume
+        else:
+            pabs = None
+            row["P"] = 0.0
+        particles = {b.index: b for b in model.active if b.kind == "particle"}
+        masks = self._regions(model.active) if pabs is not None and len(model.active) > 1 else {}
+        a_values = []
+        for i in range(self.n_particles):
+            b = particles.get(i)
+            if b is None:
+                a_i, p_i = math.nan, math.nan
+            else:
+                full = self.a_full.get(i)
+                overlap = g.integral(b.Phi * rho)
+                a_i = overlap / full if full else math.nan
+                a_values.append(a_i)
+                if pabs is None:
+                    p_i = 0.0
+                elif id(b) in masks and masks[id(b)] is not None:
+                    p_i = g.integral(xp.where(masks[id(b)], pabs, 0.0)) / volume
+                else:
+                    p_i = row["P"]
+            if self.n_particles > 1:
+                row[f"A_{i + 1}"], row[f"P_{i + 1}"] = a_i, p_i
+        row["A"] = sum(a_values) / len(a_values) if a_values else math.nan
+        if self.substrate:
+            sub = next(b for b in model.bodies if b.kind == "substrate")
+            row["contact_substrate"] = g.integral(sub.Phi * rho)
+        return row

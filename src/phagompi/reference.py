@@ -1,0 +1,179 @@
+"""A_full: the cell-particle overlap at full engulfment, from the paper's reference run.
+
+The paper normalises A(t) by the overlap ``Int Phi rho`` of a reference simulation with the
+particle at the centre of the cell, same parameters.  Here the reference cell starts as the
+shell ``rho_tanh(R_out) (1 - Phi)`` with ``R_out^3 = r_c^3 + r_eq^3`` (so its volume is the
+engulfing cell's V0), and runs the full model on the scene's grid with ETDRK2 (whose fixed points
+are exactly the steady states of the PDE, whatever its step) at ``numerics.reference_dt``.
+The overlap approaches its limit slowly and geometrically (measured: time constant about
+30 s for r_c 7, r_p 3 at dx 0.8), so it is sampled every 5 s and the limit is extrapolated
+(Aitken) from the last three samples; the run stops once that remainder is below 2 % (and
+t >= 20 s), or fails at ``numerics.reference_t_max``.  A_full is the extrapolated limit.
+
+The reference must itself be sound: a bulk (rho_max >= 0.9), a volume within 1 % of V0, and a
+steady overlap; otherwise the scene is refused with the reason.  Results are cached on disk
+by every parameter they depend on (``$PHAGOMPI_CACHE``, default ``~/.cache/phagompi``), so a
+sweep does not repeat them.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy
+
+from .build import build
+from .geometry import particle_shape, unit
+from .scene import SceneError
+from .static_fields import tanh_sphere
+from .timestepping import make_integrator
+
+WINDOW = 5.0           # s between overlap samples
+T_MIN = 20.0           # s: no reference stops earlier
+MAX_CORRECTION = 0.02  # accept once the extrapolated remainder is below 2 % of the value
+MIN_RHO_MAX = 0.9
+MAX_VOLUME_ERROR = 0.01
+
+
+def cache_dir():
+    return Path(os.environ.get("PHAGOMPI_CACHE", Path.home() / ".cache" / "phagompi"))
+
+
+def reference_scene(scene, index):
+    """The reference scene of particle ``index``: that particle alone, at the cell's centre."""
+    p = copy.deepcopy(scene["particles"][index])
+    ref = copy.deepcopy(scene)
+    ref["substrate"]["enabled"] = False
+    ref["cell"]["center"] = None
+    # the geometry stays, the placement goes: centre of the box, the axis as resolved
+    p["center"] = None
+    p["axis"] = list(unit(p["axis"])) if p["axis"] is not None else [0.0, 0.0, 1.0]
+    p.update(appear_time=0.0, theta=0.0, phi=0.0, gap=0.0, contact="tip")
+    ref["particles"] = [p]
+    return ref
+
+
+def cache_key(ref):
+    p = ref["particles"][0]
+    parts = {
+        "grid": ref["grid"], "model": ref["model"], "cell_radius": ref["cell"]["radius"],
+        "numerics": {k: ref["numerics"][k] for k in ("dtype", "dealias", "reference_t_max",
+                                                      "reference_dt")},
+        "particle": {k: p[k] for k in ("shape", "radius", "semi_axes", "length", "axis", "kappa",
+                                       "beta", "D_psi")},
+        "version": 1,
+    }
+    text = json.dumps(parts, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:20], parts
+
+
+def _load_cache(path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def a_full(scene, index, comm, log=None, use_cache=True):
+    """Overlap of the reference run for particle ``index``; dict with value and diagnostics."""
+    log = log or (lambda *a: None)
+    ref = reference_scene(scene, index)
+    key, parts = cache_key(ref)
+    path = cache_dir() / "a_full.json"
+    if use_cache:
+        entry = comm.bcast(_load_cache(path).get(key) if comm.Get_rank() == 0 else None, root=0)
+        if entry is not None:
+            log(f"A_full of particle {index}: {entry['A_full']:.6g} (cached, {path})")
+            return entry
+    entry = run_reference(ref, comm, log)
+    if use_cache and comm.Get_rank() == 0:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            data = _load_cache(path)
+            data[key] = dict(entry, parameters=parts)
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+            os.replace(tmp, path)
+        except OSError as exc:
+            log(f"warning: could not write the A_full cache {path}: {exc}")
+    return entry
+
+
+def _extrapolate(values):
+    """Aitken extrapolation of an exponential approach from the last three samples.
+
+    Returns (limit, limit - last).  With fewer than three samples, or increments that do not
+    shrink geometrically (ratio outside (0, 0.95)), the remainder is infinite (not converged),
+    unless the last increment is already zero.
+    """
+    if len(values) < 3:
+        return values[-1], math.inf
+    d1, d2 = values[-2] - values[-3], values[-1] - values[-2]
+    if d2 == 0.0:
+        return values[-1], 0.0
+    r = d2 / d1 if d1 != 0.0 else math.inf
+    if not 0.0 < r < 0.95:
+        return values[-1], math.inf
+    corr = d2 * r / (1.0 - r)
+    return values[-1] + corr, corr
+
+
+def run_reference(ref, comm, log):
+    problem = build(ref, comm=comm)
+    grid, model = problem.grid, problem.model
+    p = ref["particles"][0]
+    rc = ref["cell"]["radius"]
+    shape = particle_shape(p, numpy.asarray(p["center"]))
+    r_eq = (3.0 * shape.volume / (4.0 * math.pi)) ** (1.0 / 3.0)
+    r_out = (rc ** 3 + r_eq ** 3) ** (1.0 / 3.0)
+    if r_out + 2.0 > 0.5 * min(grid.lengths):
+        raise SceneError(f"reference run for A_full: the engulfing shell (radius {r_out:.3g} um) does "
+                         f"not fit in the box {list(grid.lengths)} um; enlarge grid.n")
+    body = model.bodies[0]
+    V0 = grid.integral(tanh_sphere(grid, problem.cell_center, rc, ref["model"]["D_rho"]))
+    rho = tanh_sphere(grid, problem.cell_center, r_out, ref["model"]["D_rho"])
+    model.V0 = V0
+    problem.state[0] = grid.forward(rho)
+    dt = ref["numerics"]["reference_dt"]
+    integ = make_integrator("etdrk2", grid, model.linear_coefficients(), dt)
+    per_window = max(1, int(round(WINDOW / dt)))
+    t_max = ref["numerics"]["reference_t_max"]
+    step, t = 0, 0.0
+    overlaps = []
+    value, correction = math.nan, math.inf
+    while t < t_max:
+        for _ in range(per_window):
+            problem.state = integ.step(problem.state, t, model.nonlinear)
+            step += 1
+            t = step * dt
+        if not grid.all_finite(problem.state[0]):
+            raise SceneError(f"reference run for A_full went non-finite at t = {t:g} s; "
+                             "reduce numerics.reference_dt")
+        rho = grid.backward(problem.state[0])
+        overlaps.append(grid.integral(body.Phi * rho))
+        value, correction = _extrapolate(overlaps)
+        if t >= T_MIN and abs(correction) <= MAX_CORRECTION * abs(value):
+            break
+    rho_max = grid.max(rho)
+    vol_err = abs(grid.integral(rho) - V0) / V0
+    entry = {"A_full": value, "overlap_last": overlaps[-1], "t": t, "rho_max": rho_max,
+             "volume_error": vol_err, "extrapolation": correction}
+    log(f"A_full reference: overlap {overlaps[-1]:.6g} at t = {t:g} s, extrapolated {value:.6g} "
+        f"({100 * correction / value:+.2f} %), rho_max {rho_max:.3f}, volume error {100 * vol_err:.2f} %")
+    if rho_max < MIN_RHO_MAX:
+        raise SceneError(f"reference run for A_full: the cell around the particle has no bulk "
+                         f"(rho_max {rho_max:.3f} < {MIN_RHO_MAX}); the shell is thinner than the "
+                         f"interface: use a larger cell.radius, a smaller particle or a finer grid.dx")
+    if vol_err > MAX_VOLUME_ERROR:
+        raise SceneError(f"reference run for A_full: volume off by {100 * vol_err:.2f} % "
+                         f"(> {100 * MAX_VOLUME_ERROR:g} %); raise model.mu")
+    if not abs(correction) <= MAX_CORRECTION * abs(value):
+        raise SceneError(f"reference run for A_full: no steady state by t = {t:g} s (the overlap "
+                         f"would still change by {100 * correction / value:+.2f} %); raise "
+                         "numerics.reference_t_max")
+    return entry

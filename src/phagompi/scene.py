@@ -1,0 +1,306 @@
+"""Scene files: TOML in, a validated, fully resolved dictionary out.
+
+A scene holds everything a run needs (grid, time, model parameters, the cell, the particles,
+an optional substrate, output and numerics).  Loading applies the defaults (the paper's
+table 1), the ``--set key=value`` overrides, and checks every field: a bad one raises
+:class:`SceneError` with one line naming the field, the value and the allowed range, before
+any heavy work starts.  Built-in scenes live in ``phagompi/scenes/*.toml``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+
+class SceneError(ValueError):
+    """A scene field is missing, unknown, or out of range (one line, names the field)."""
+
+
+INF = math.inf
+
+# key: (type, default, low, high, help). type "num" = int or float; ranges inclusive.
+SECTIONS = {
+    "grid": {
+        "n": ("ints3", 64, 8, 4096, "points per axis (one int or three)"),
+        "dx": ("num", 0.8, 1e-3, 100.0, "grid spacing, micron"),
+    },
+    "time": {
+        "t_end": ("num", 50.0, 0.0, 1e7, "end time, s"),
+        "dt": ("num", 0.01, 1e-7, 10.0, "time step, s"),
+        "scheme": ("choice", "paper", ("paper", "etdrk2"), None, "time integrator"),
+        "output_every": ("num", 1.0, 1e-6, 1e7, "observables interval, s"),
+        "progress_every": ("num", 5.0, 1e-6, 1e7, "progress line interval, s of simulated time"),
+    },
+    "model": {
+        "alpha": ("num", 4.0, 0.0, 1e3, "actin ratcheting velocity, micron/s"),
+        "beta": ("num", None, 0.0, 1e4, "actin polymerisation rate, 1/s (default 3 alpha)"),
+        "kappa": ("num", 12.0, 0.0, 1e4, "adhesion strength, micron^2/s"),
+        "lambda": ("num", 10.0, 0.0, 1e4, "excluded-volume strength, 1/s"),
+        "tau": ("num", 10.0, 1e-6, 1e9, "actin turnover time, s"),
+        "mu": ("num", 0.02, 0.0, 1e3, "volume-constraint stiffness, 1/micron^3"),
+        "D_rho": ("num", 0.5, 1e-6, 1e3, "phase-field diffusion, micron^2/s"),
+        "D_p": ("num", 0.2, 0.0, 1e3, "actin diffusion, micron^2/s"),
+        "D_phi": ("num", 0.5, 1e-6, 1e3, "diffusion of the static-field relaxation, micron^2/s"),
+        "surface_tension_correction": ("bool", False, None, None, "add + D_rho c |grad rho|"),
+        "projector_eps": ("num", 1e-3, 1e-12, 1.0, "regularisation of n, relative to max |grad Phi|"),
+        "static_relax_time": ("num", 2.0, 0.0, 1e3, "relaxation time of the static fields, s"),
+        "static_dt": ("num", 0.01, 1e-6, 1.0, "time step of the static-field relaxation, s"),
+    },
+    "cell": {
+        "radius": ("num", 14.0, 0.5, 1e4, "initial cell radius r_c, micron"),
+        "center": ("vec3", None, -1e6, 1e6, "cell centre, micron (default: box centre)"),
+    },
+    "substrate": {
+        "enabled": ("bool", False, None, None, "flat substrate below the cell"),
+        "height": ("num", 4.0, 0.0, 1e6, "z of the substrate surface, micron"),
+        "kappa": ("num", 5.0, 0.0, 1e4, "adhesion strength kappa_s"),
+        "beta": ("num", 6.0, 0.0, 1e4, "actin polymerisation rate beta_s"),
+        "lambda": ("num", None, 0.0, 1e4, "excluded-volume strength (default model.lambda)"),
+    },
+    "output": {
+        "observables": ("bool", True, None, None, "write observables.csv"),
+    },
+    "numerics": {
+        "dtype": ("choice", "float64", ("float64", "float32"), None, "real precision"),
+        "backend": ("choice", "numpy", ("numpy", "cupy"), None, "array backend"),
+        "dealias": ("choice", "none", ("none", "2/3", "3/2"), None, "dealiasing"),
+        "decomposition": ("choice", "pencil", ("pencil", "slab"), None, "MPI decomposition"),
+        "reference": ("choice", "auto", ("auto", "none"), None, "A_full reference run"),
+        "reference_t_max": ("num", 200.0, 0.0, 1e5, "longest reference run, s"),
+        "reference_dt": ("num", 0.05, 1e-6, 10.0, "time step of the reference run (ETDRK2), s"),
+    },
+}
+
+PARTICLE = {
+    "shape": ("choice", "sphere", ("sphere", "spheroid", "spherocylinder"), None, "particle shape"),
+    "radius": ("num", 4.0, 0.1, 1e4, "sphere radius, equal-volume radius, or cylinder radius"),
+    "semi_axes": ("vec2", None, 0.05, 1e4, "spheroid [a, c]: equatorial, polar semi-axis"),
+    "aspect": ("num", None, 1e-3, 1e3, "spheroid c/a (with radius; <1 oblate, >1 prolate)"),
+    "equal_volume": ("bool", True, None, None, "with aspect: keep the volume of the sphere of radius"),
+    "length": ("num", None, 0.0, 1e4, "spherocylinder: length of the cylinder part"),
+    "axis": ("vec3", None, -1e6, 1e6, "symmetry axis (spheroid, spherocylinder)"),
+    "center": ("vec3", None, -1e6, 1e6, "particle centre, micron (or use theta)"),
+    "theta": ("num", 0.0, -360.0, 360.0, "placement: polar angle from +z of the contact, degrees"),
+    "phi": ("num", 0.0, -360.0, 360.0, "placement: azimuth of the contact, degrees"),
+    "contact": ("choice", "tip", ("tip", "side", "rim", "bottom"), None,
+                "which part touches the cell (tip/bottom: along the axis; side/rim: across)"),
+    "gap": ("num", 0.0, -1e3, 1e3, "placement: surface gap to the cell, micron"),
+    "kappa": ("num", None, 0.0, 1e4, "adhesion strength (default model.kappa)"),
+    "beta": ("num", None, 0.0, 1e4, "actin polymerisation rate (default model.beta)"),
+    "D_psi": ("num", None, 1e-6, 1e3, "own relaxation diffusion of Psi (default: Psi = Phi)"),
+    "appear_time": ("num", 0.0, 0.0, 1e7, "time the particle is presented, s"),
+}
+
+TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
+
+
+def builtin_names():
+    """Names of the built-in scenes."""
+    root = resources.files("phagompi") / "scenes"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def builtin_text(name):
+    return (resources.files("phagompi") / "scenes" / f"{name}.toml").read_text()
+
+
+def load_scene(source=None, overrides=()):
+    """Load a scene from a file path or built-in name (None: 'demo'), apply overrides, validate."""
+    source = "demo" if source is None else str(source)
+    path = Path(source)
+    if path.suffix == ".toml" or path.exists():
+        if not path.exists():
+            raise SceneError(f"scene file {source!r} does not exist")
+        text = path.read_text()
+        origin = str(path)
+    elif source in builtin_names():
+        text = builtin_text(source)
+        origin = f"built-in:{source}"
+    else:
+        raise SceneError(f"scene {source!r} is neither a file nor a built-in scene "
+                         f"(built-ins: {', '.join(builtin_names())})")
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{origin}: not valid TOML ({exc})") from None
+    raw.setdefault("name", path.stem if origin == str(path) else source)
+    for item in overrides:
+        apply_override(raw, item)
+    scene = resolve(raw)
+    scene["origin"] = origin
+    return scene
+
+
+def _parse_value(text):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word: a string
+
+
+def apply_override(raw, item):
+    """Apply one ``key=value`` override (``particles.0.radius=3``) to the raw scene dict."""
+    if "=" not in item:
+        raise SceneError(f"--set {item!r}: expected key=value")
+    key, text = item.split("=", 1)
+    parts = key.strip().split(".")
+    value = _parse_value(text.strip())
+    node = raw
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            idx = _index(part, node, ".".join(parts[: i + 1]))
+            node = node[idx]
+        else:
+            if part == "particles":
+                node = node.setdefault(part, [])
+            else:
+                node = node.setdefault(part, {})
+    last = parts[-1]
+    if isinstance(node, list):
+        node[_index(last, node, key)] = value
+    else:
+        node[last] = value
+
+
+def _index(part, node, key):
+    try:
+        idx = int(part)
+    except ValueError:
+        raise SceneError(f"--set {key}: {part!r} is not a particle index") from None
+    if idx == len(node):
+        node.append({})
+    if not 0 <= idx < len(node):
+        raise SceneError(f"--set {key}: particle index {idx} out of range 0..{len(node)}")
+    return idx
+
+
+def _check(name, spec, value):
+    kind, default, lo, hi, _ = spec
+    if value is None:
+        return default
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise SceneError(f"{name} = {value!r}: must be true or false")
+        return value
+    if kind == "choice":
+        if value not in lo:
+            raise SceneError(f"{name} = {value!r}: allowed values are {', '.join(map(str, lo))}")
+        return value
+    if kind == "num":
+        return _num(name, value, lo, hi)
+    if kind in ("vec3", "vec2", "ints3"):
+        size = 2 if kind == "vec2" else 3
+        vals = value if isinstance(value, list) else ([value] if kind == "ints3" else None)
+        if vals is None or len(vals) not in ((1, size) if kind == "ints3" else (size,)):
+            raise SceneError(f"{name} = {value!r}: expected {'one or ' if kind == 'ints3' else ''}"
+                             f"{size} numbers")
+        if kind == "ints3":
+            out = []
+            for v in vals:
+                if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+                    raise SceneError(f"{name} = {value!r}: each must be an integer in [{lo}, {hi}]")
+                if v % 2:
+                    raise SceneError(f"{name} = {value!r}: each must be even")
+                out.append(v)
+            return out * 3 if len(out) == 1 else out
+        return [_num(name, v, lo, hi) for v in vals]
+    raise AssertionError(kind)
+
+
+def _num(name, value, lo, hi):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SceneError(f"{name} = {value!r}: must be a number in [{lo:g}, {hi:g}]")
+    value = float(value)
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise SceneError(f"{name} = {value!r}: must be in [{lo:g}, {hi:g}]")
+    return value
+
+
+def resolve(raw):
+    """Validate a raw scene dict and fill every default; returns a new dict."""
+    raw = copy.deepcopy(raw)
+    unknown = set(raw) - TOP_LEVEL
+    if unknown:
+        raise SceneError(f"unknown section {sorted(unknown)[0]!r}; allowed: {', '.join(sorted(TOP_LEVEL))}")
+    scene = {"name": str(raw.get("name", "scene")), "description": str(raw.get("description", ""))}
+    for section, specs in SECTIONS.items():
+        given = raw.get(section, {})
+        if not isinstance(given, dict):
+            raise SceneError(f"{section}: must be a table")
+        extra = set(given) - set(specs)
+        if extra:
+            key = sorted(extra)[0]
+            raise SceneError(f"unknown key {section}.{key}; allowed: {', '.join(specs)}")
+        scene[section] = {k: _check(f"{section}.{k}", spec, given.get(k)) for k, spec in specs.items()}
+    m = scene["model"]
+    if m["beta"] is None:
+        m["beta"] = 3.0 * m["alpha"]
+    if scene["substrate"]["lambda"] is None:
+        scene["substrate"]["lambda"] = m["lambda"]
+    particles = raw.get("particles", [])
+    if not isinstance(particles, list):
+        raise SceneError("particles: must be an array of tables ([[particles]])")
+    scene["particles"] = [_resolve_particle(i, p, m) for i, p in enumerate(particles)]
+    t = scene["time"]
+    if t["output_every"] < t["dt"]:
+        raise SceneError(f"time.output_every = {t['output_every']}: must be >= time.dt = {t['dt']}")
+    return scene
+
+
+def _resolve_particle(i, given, model):
+    if not isinstance(given, dict):
+        raise SceneError(f"particles.{i}: must be a table")
+    extra = set(given) - set(PARTICLE)
+    if extra:
+        raise SceneError(f"unknown key particles.{i}.{sorted(extra)[0]}; allowed: {', '.join(PARTICLE)}")
+    p = {k: _check(f"particles.{i}.{k}", spec, given.get(k)) for k, spec in PARTICLE.items()}
+    if p["kappa"] is None:
+        p["kappa"] = model["kappa"]
+    if p["beta"] is None:
+        p["beta"] = model["beta"]
+    if p["shape"] == "spheroid":
+        if p["semi_axes"] is None:
+            if p["aspect"] is None:
+                raise SceneError(f"particles.{i}: a spheroid needs semi_axes = [a, c] or aspect")
+            r, s = p["radius"], p["aspect"]
+            if p["equal_volume"]:
+                a = r * s ** (-1.0 / 3.0)
+                p["semi_axes"] = [a, a * s]
+            else:
+                p["semi_axes"] = [r, r * s]
+    if p["shape"] == "spherocylinder" and p["length"] is None:
+        raise SceneError(f"particles.{i}: a spherocylinder needs length (of its cylinder part)")
+    if p["axis"] is not None and math.hypot(*p["axis"]) == 0:
+        raise SceneError(f"particles.{i}.axis = {p['axis']}: must not be the zero vector")
+    return p
+
+
+def to_toml(scene):
+    """The resolved scene as TOML text (written next to the outputs; loads back to the same)."""
+    lines = [f"name = {_toml_value(scene['name'])}",
+             f"description = {_toml_value(scene.get('description', ''))}"]
+    for section in SECTIONS:
+        lines.append(f"\n[{section}]")
+        for k, v in scene[section].items():
+            if v is not None:
+                lines.append(f"{k} = {_toml_value(v)}")
+    for p in scene["particles"]:
+        lines.append("\n[[particles]]")
+        for k, v in p.items():
+            if v is not None:
+                lines.append(f"{k} = {_toml_value(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'

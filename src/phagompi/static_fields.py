@@ -1,0 +1,49 @@
+"""Static phase fields of the bodies (appendix A of the paper) and the cell's initial profile.
+
+A body's field Phi starts as the pixel-wise step function of its shape and is relaxed for a
+time ``t_relax`` (the paper: 2 s) with the volume-conserving Allen-Cahn dynamics
+
+    dPhi/dt = D_Phi Lap Phi - Phi (1 - Phi) (delta[Phi] - Phi),
+    delta[Phi] = 1/2 + mu (Int Phi - V_Phi),
+
+V_Phi the volume of the step function; diffusion exact in Fourier space, the rest explicit
+(step ``dt``).  The result is then frozen.  Psi, the actin-nucleation field, is the same array
+as Phi unless the scene gives the body its own D_psi: then the step function is relaxed again
+with D_psi, which sets its decay length (interface width ~ sqrt(8 D_psi)).
+"""
+
+from __future__ import annotations
+
+import math
+
+
+def interface_width(D):
+    """Width w of the planar profile 1/2 (1 - tanh(x / w)) of the Allen-Cahn term: sqrt(8 D)."""
+    return math.sqrt(8.0 * D)
+
+
+def relax_indicator(grid, ops, indicator, D, mu, t_relax, dt):
+    """Relax a 0/1 indicator (physical layout) as in appendix A; returns the smooth field."""
+    xp = grid.xp
+    phi = xp.asarray(indicator, dtype=grid.real_dtype)
+    target = grid.integral(phi)
+    phi_hat = grid.forward(phi)
+    steps = int(round(t_relax / dt)) if t_relax > 0 else 0
+    if steps == 0:
+        return phi
+    h = t_relax / steps
+    prop = ops.diffusion_propagator(D, h)
+    for _ in range(steps):
+        grid.backward(phi_hat, phi)
+        delta = 0.5 + mu * (grid.integral(phi) - target)
+        reaction = -phi * (1.0 - phi) * (delta - phi)
+        phi_hat = prop * (phi_hat + h * grid.forward(reaction))
+    return grid.backward(phi_hat, phi)
+
+
+def tanh_sphere(grid, center, radius, D_rho):
+    """The cell's initial phase field: 1/2 (1 - tanh((r - R) / sqrt(8 D_rho)))."""
+    xp = grid.xp
+    x, y, z = grid.coordinates()
+    r = xp.sqrt((x - center[0]) ** 2 + (y - center[1]) ** 2 + (z - center[2]) ** 2)
+    return 0.5 * (1.0 - xp.tanh((r - radius) / interface_width(D_rho)))

@@ -1,0 +1,95 @@
+"""Time integrators for du/dt = L u + N(u, t) with L diagonal in Fourier space.
+
+The integrator knows only, per state component, the constant linear coefficient
+``L(k) = -D |k|^2 - c`` and a callable ``N(state, t)`` returning spectral arrays; it knows
+neither the geometry nor the biology.
+
+* ``paper``  -- the operator-split scheme of the paper's appendix A as we read it: an explicit
+  Euler step of every non-linear term followed by the exact linear (diffusion) step,
+  ``u <- exp(L dt) (u + dt N(u))``.  First order.
+* ``etdrk2`` -- exponential time differencing Runge-Kutta 2 (Cox & Matthews 2002): the linear
+  part exact, the rest second order.
+"""
+
+from __future__ import annotations
+
+
+def _phi_functions(xp, z):
+    """phi1(z) = (e^z - 1)/z and phi2(z) = (e^z - 1 - z)/z^2 for real z <= 0, series near 0."""
+    small = xp.abs(z) < 1e-3
+    zs = xp.where(small, 1.0, z)
+    em1 = xp.expm1(zs)
+    phi1 = xp.where(small, 1.0 + z / 2.0 + z * z / 6.0, em1 / zs)
+    phi2 = xp.where(small, 0.5 + z / 6.0 + z * z / 24.0, (em1 - zs) / (zs * zs))
+    return phi1, phi2
+
+
+class Integrator:
+    """Base: caches the exponential factors for one dt and one set of linear coefficients."""
+
+    order = 1
+    stages = 1
+
+    def __init__(self, grid, linear, dt):
+        self.grid, self.xp = grid, grid.xp
+        self.linear = list(linear)
+        self.set_dt(dt)
+
+    def set_dt(self, dt):
+        self.dt = float(dt)
+        self._factors = {}
+        for coef in set(self.linear):
+            D, c = coef
+            z = (-D * self.grid.k2 - c) * self.dt
+            self._factors[coef] = self._make(z)
+
+    def _make(self, z):
+        return (self.xp.exp(z),)
+
+    def factors(self, i):
+        return self._factors[self.linear[i]]
+
+
+class PaperScheme(Integrator):
+    """u <- exp(L dt) (u + dt N(u)): explicit Euler + exact diffusion (Lie splitting)."""
+
+    name = "paper"
+
+    def step(self, state, t, nonlinear):
+        n = nonlinear(state, t)
+        dt = self.dt
+        return [self.factors(i)[0] * (u + dt * nu) for i, (u, nu) in enumerate(zip(state, n))]
+
+
+class ETDRK2(Integrator):
+    """Cox-Matthews ETD2RK: a = e^{z} u + dt phi1 N(u); u' = a + dt phi2 (N(a) - N(u))."""
+
+    name = "etdrk2"
+    order = 2
+    stages = 2
+
+    def _make(self, z):
+        phi1, phi2 = _phi_functions(self.xp, z)
+        return (self.xp.exp(z), phi1, phi2)
+
+    def step(self, state, t, nonlinear):
+        dt = self.dt
+        n0 = nonlinear(state, t)
+        a = []
+        for i, (u, nu) in enumerate(zip(state, n0)):
+            e, phi1, _ = self.factors(i)
+            a.append(e * u + dt * phi1 * nu)
+        n1 = nonlinear(a, t + dt)
+        return [ai + dt * self.factors(i)[2] * (n1i - n0i)
+                for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
+
+
+SCHEMES = {"paper": PaperScheme, "etdrk2": ETDRK2}
+
+
+def make_integrator(name, grid, linear, dt):
+    try:
+        cls = SCHEMES[name]
+    except KeyError:
+        raise ValueError(f"time.scheme = {name!r}: allowed values are {', '.join(SCHEMES)}") from None
+    return cls(grid, linear, dt)
