@@ -32,8 +32,14 @@ def make_grid(scene, comm=None):
 
 
 def cell_center_of(scene, grid):
+    """cell.center, or the box centre; on a substrate, the cell starts resting on its surface."""
     c = scene["cell"]["center"]
-    return numpy.asarray(c if c is not None else [0.5 * L for L in grid.lengths], dtype=float)
+    if c is not None:
+        return numpy.asarray(c, dtype=float)
+    c = [0.5 * L for L in grid.lengths]
+    if scene["substrate"]["enabled"]:
+        c[2] = scene["substrate"]["height"] + scene["cell"]["radius"]
+    return numpy.asarray(c, dtype=float)
 
 
 def _check_inside(grid, name, center, radius, margin):
@@ -45,6 +51,12 @@ def _check_inside(grid, name, center, radius, margin):
                              f"{margin:.2g} um; enlarge grid.n or move it")
 
 
+def _indicator(grid, shape):
+    """The 0/1 step function of ``shape`` on the physical layout (periodic offsets)."""
+    inside = shape.inside(*grid.offsets(shape.center))
+    return grid.xp.broadcast_to(inside, grid.physical.shape)
+
+
 def make_particle_body(scene, grid, ops, index, cell_center, cell_extent):
     """Place particle ``index`` against the cell, relax its Phi (and Psi), return its Body."""
     p = scene["particles"][index]
@@ -52,8 +64,7 @@ def make_particle_body(scene, grid, ops, index, cell_center, cell_extent):
     shape = place_particle(p, cell_center, cell_extent)
     margin = interface_width(m["D_phi"])
     _check_inside(grid, f"particles.{index}", numpy.asarray(p["center"]), shape.bounding_radius(), margin)
-    x, y, z = grid.coordinates()
-    indicator = shape.inside(x, y, z)
+    indicator = _indicator(grid, shape)
     phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"], m["static_dt"])
     psi = phi
     if p["D_psi"] is not None and p["D_psi"] != m["D_phi"]:
@@ -65,8 +76,7 @@ def make_particle_body(scene, grid, ops, index, cell_center, cell_extent):
 
 def make_substrate_body(scene, grid, ops):
     s, m = scene["substrate"], scene["model"]
-    x, y, z = grid.coordinates()
-    indicator = Substrate(s["height"]).inside(x, y, z)
+    indicator = _indicator(grid, Substrate(s["height"]))
     phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"], m["static_dt"])
     return Body(name="substrate", kind="substrate", Phi=phi, Psi=phi, kappa=s["kappa"], beta=s["beta"],
                 lam=s["lambda"])
@@ -108,7 +118,7 @@ def measure_extent(grid, rho, e, radius):
     x, y, z = grid.coordinates()
     mass = grid.integral(rho)
     com = numpy.array([grid.integral(rho * c) / mass for c in (x, y, z)])
-    dx, dy, dz = x - com[0], y - com[1], z - com[2]
+    dx, dy, dz = grid.offsets(com)
     s = dx * e[0] + dy * e[1] + dz * e[2]
     off2 = dx * dx + dy * dy + dz * dz - s * s
     mask = (rho >= 0.5) & (off2 <= radius * radius)

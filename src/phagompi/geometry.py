@@ -1,6 +1,7 @@
 """Shapes of the static bodies and their placement against the cell (lengths in microns).
 
-Each shape gives the pixel-wise indicator ``inside(x, y, z)`` (1 inside, 0 outside) that
+Each shape gives the pixel-wise indicator ``inside(dx, dy, dz)`` (True inside), of the offsets
+from its centre (minimum image in the periodic box, :meth:`Grid.offsets`), that
 appendix A of the paper relaxes into a smooth static phase field, and its support distance
 ``extent(e)``: how far its surface reaches from its centre along the unit vector ``e``, used
 to place it touching the cell.
@@ -42,9 +43,8 @@ class Sphere:
     center: numpy.ndarray
     radius: float
 
-    def inside(self, x, y, z):
-        c = self.center
-        return (x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2 <= self.radius ** 2
+    def inside(self, dx, dy, dz):
+        return dx * dx + dy * dy + dz * dz <= self.radius ** 2
 
     def extent(self, e):
         return self.radius
@@ -66,8 +66,7 @@ class Spheroid:
     c: float
     axis: numpy.ndarray
 
-    def inside(self, x, y, z):
-        dx, dy, dz = x - self.center[0], y - self.center[1], z - self.center[2]
+    def inside(self, dx, dy, dz):
         u = self.axis
         s = dx * u[0] + dy * u[1] + dz * u[2]
         q2 = dx * dx + dy * dy + dz * dz - s * s
@@ -94,8 +93,7 @@ class Spherocylinder:
     length: float
     axis: numpy.ndarray
 
-    def inside(self, x, y, z):
-        dx, dy, dz = x - self.center[0], y - self.center[1], z - self.center[2]
+    def inside(self, dx, dy, dz):
         u = self.axis
         s = dx * u[0] + dy * u[1] + dz * u[2]
         h = 0.5 * self.length
@@ -119,9 +117,10 @@ class Substrate:
     """A flat slab ``0 <= z < height`` filling the bottom of the periodic box."""
 
     height: float
+    center = numpy.zeros(3)
 
-    def inside(self, x, y, z):
-        return (z < self.height) + 0 * x * y > 0
+    def inside(self, dx, dy, dz):
+        return (dz >= 0) & (dz < self.height)
 
 
 def particle_shape(p, center):

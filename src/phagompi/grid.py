@@ -180,6 +180,16 @@ class Grid:
             out.append(self.backend.from_host(c.reshape(shape).astype(self.real_dtype)))
         return tuple(out)
 
+    def offsets(self, center, layout=None):
+        """Minimum-image offsets ``(x - c)`` of the local points from ``center``: periodic, so
+        that a body's field is the same whichever whole number of cells it is shifted by."""
+        out = []
+        for axis, c in enumerate(self.coordinates(layout)):
+            L = self.lengths[axis]
+            d = c - float(center[axis])
+            out.append(d - L * self.xp.round(d / L))
+        return tuple(out)
+
     def local_part(self, global_array, layout=None):
         """This rank's block of a global (host) array every rank holds; for tests and set-up."""
         layout = self.real if layout is None else layout

@@ -7,7 +7,8 @@
 * ``P(t) = Int |p| / Int rho``: actin per cell volume.  ``P_i`` assigns each point's actin to
   the body whose nucleation field Psi is largest there (the substrate counts as a body), so the
   P_i of all bodies add up to P; for one particle P_1 = P.
-* ``volume = Int rho``, ``rho_min``, ``rho_max``; with a substrate ``contact_substrate =
+* ``overlap = sum_i Int Phi_i rho`` (micron^3, unnormalised; defined without a reference),
+  ``volume = Int rho``, ``rho_min``, ``rho_max``; with a substrate ``contact_substrate =
   Int Phi_s rho`` (an absolute overlap, micron^3: the paper defines no A_full for it).
 """
 
@@ -24,7 +25,7 @@ class Observables:
         scene = problem.scene
         self.n_particles = len(scene["particles"])
         self.substrate = scene["substrate"]["enabled"]
-        self.columns = ["t", "A", "P", "volume", "rho_min", "rho_max"]
+        self.columns = ["t", "A", "P", "volume", "rho_min", "rho_max", "overlap"]
         if self.n_particles > 1:
             for i in range(self.n_particles):
                 self.columns += [f"A_{i + 1}", f"P_{i + 1}"]
@@ -63,6 +64,7 @@ class Observables:
         particles = {b.index: b for b in model.active if b.kind == "particle"}
         masks = self._regions(model.active) if pabs is not None and len(model.active) > 1 else {}
         a_values = []
+        row["overlap"] = 0.0
         for i in range(self.n_particles):
             b = particles.get(i)
             if b is None:
@@ -70,6 +72,7 @@ class Observables:
             else:
                 full = self.a_full.get(i)
                 overlap = g.integral(b.Phi * rho)
+                row["overlap"] += overlap
                 a_i = overlap / full if full else math.nan
                 a_values.append(a_i)
                 if pabs is None:

@@ -49,9 +49,11 @@ def reference_scene(scene, index):
     p = copy.deepcopy(scene["particles"][index])
     ref = copy.deepcopy(scene)
     ref["substrate"]["enabled"] = False
-    ref["cell"]["center"] = None
-    # the geometry stays, the placement goes: centre of the box, the axis as resolved
-    p["center"] = None
+    n, dx = ref["grid"]["n"], ref["grid"]["dx"]
+    centre = [0.5 * ni * dx for ni in n]
+    ref["cell"]["center"] = centre
+    # the geometry stays, the placement goes: particle and cell at the centre of the box
+    p["center"] = list(centre)
     p["axis"] = list(unit(p["axis"])) if p["axis"] is not None else [0.0, 0.0, 1.0]
     p.update(appear_time=0.0, theta=0.0, phi=0.0, gap=0.0, contact="tip")
     ref["particles"] = [p]
@@ -66,7 +68,7 @@ def cache_key(ref):
                                                       "reference_dt")},
         "particle": {k: p[k] for k in ("shape", "radius", "semi_axes", "length", "axis", "kappa",
                                        "beta", "D_psi")},
-        "version": 1,
+        "version": 2,
     }
     text = json.dumps(parts, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20], parts

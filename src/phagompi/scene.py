@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
+import numbers
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -299,8 +300,10 @@ def to_toml(scene):
 def _toml_value(v):
     if isinstance(v, bool):
         return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, list):
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, numbers.Real):
+        return repr(float(v))
+    if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'

@@ -42,8 +42,9 @@ def relax_indicator(grid, ops, indicator, D, mu, t_relax, dt):
 
 
 def tanh_sphere(grid, center, radius, D_rho):
-    """The cell's initial phase field: 1/2 (1 - tanh((r - R) / sqrt(8 D_rho)))."""
+    """The cell's initial phase field: 1/2 (1 - tanh((r - R) / sqrt(8 D_rho))), r the periodic
+    (minimum-image) distance to ``center``."""
     xp = grid.xp
-    x, y, z = grid.coordinates()
-    r = xp.sqrt((x - center[0]) ** 2 + (y - center[1]) ** 2 + (z - center[2]) ** 2)
+    dx, dy, dz = grid.offsets(center)
+    r = xp.sqrt(dx * dx + dy * dy + dz * dz)
     return 0.5 * (1.0 - xp.tanh((r - radius) / interface_width(D_rho)))
