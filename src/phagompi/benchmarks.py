@@ -36,3 +36,30 @@ def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("penci
                                  median_ms=1e3 * statistics.median(times),
                                  min_ms=1e3 * min(times)))
     return rows
+
+
+def time_steps(sizes, steps=20, scheme="paper", dtype="float64"):
+    """Median wall time (ms, max over ranks) of one model step of the sphere scene at n^3,
+    dx scaled so that the box stays 102.4 um (the paper's box)."""
+    from .build import build
+    from .scene import load_scene
+    from .timestepping import make_integrator
+
+    comm = MPI.COMM_WORLD
+    rows = []
+    for n in sizes:
+        scene = load_scene("sphere", [f"grid.n={n}", f"grid.dx={102.4 / n}", f"time.scheme={scheme}",
+                                      f"numerics.dtype={dtype}", "numerics.reference=none"])
+        problem = build(scene, comm=comm)
+        model = problem.model
+        integ = make_integrator(scheme, problem.grid, model.linear_coefficients(), 1e-3)
+        state = integ.step(problem.state, 0.0, model.nonlinear)   # warm-up
+        times = []
+        for k in range(steps):
+            comm.Barrier()
+            t0 = time.perf_counter()
+            state = integ.step(state, k * 1e-3, model.nonlinear)
+            times.append(comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
+        rows.append(dict(n=n, scheme=scheme, dtype=dtype, ranks=comm.Get_size(),
+                         median_ms=1e3 * statistics.median(times), min_ms=1e3 * min(times)))
+    return rows

@@ -51,6 +51,18 @@ def cmd_bench_fft(args):
     return 0
 
 
+def cmd_bench_step(args):
+    from .benchmarks import time_steps
+
+    rows = time_steps(args.n, steps=args.steps, scheme=args.scheme, dtype=args.dtype)
+    _print0(f"one time step of the sphere scene (box 102.4 um), {MPI.COMM_WORLD.Get_size()} rank(s), "
+            f"median of {args.steps}")
+    _print0(f"{'n':>6} {'scheme':>8} {'dtype':>8} {'ms (median)':>12} {'ms (min)':>9}")
+    for r in rows:
+        _print0(f"{r['n']:>6} {r['scheme']:>8} {r['dtype']:>8} {r['median_ms']:12.1f} {r['min_ms']:9.1f}")
+    return 0
+
+
 def cmd_demo(args):
     """Until the model lands: an honest check of the distributed core (diffusion of a mode)."""
     import numpy as np
@@ -114,6 +126,13 @@ def build_parser():
     f.add_argument("--dtype", nargs="+", default=["float64"], choices=["float64", "float32"])
     f.add_argument("--decomposition", nargs="+", default=["pencil"], choices=["pencil", "slab"])
     f.set_defaults(func=cmd_bench_fft)
+
+    st = bsub.add_parser("step", help="time one model step")
+    st.add_argument("--n", type=int, nargs="+", default=[64])
+    st.add_argument("--steps", type=int, default=10)
+    st.add_argument("--scheme", default="paper", choices=["paper", "etdrk2"])
+    st.add_argument("--dtype", default="float64", choices=["float64", "float32"])
+    st.set_defaults(func=cmd_bench_step)
 
     d = sub.add_parser("check-core", help="diffusion of a cosine mode against its exact solution")
     d.add_argument("--n", type=int, default=32)
