@@ -23,6 +23,7 @@ class Problem:
     state: list
     cell_center: numpy.ndarray
     pending: list          # particle indices presented later (appear_time > 0)
+    static: dict | None = None   # body name -> (Phi, Psi) given from a checkpoint
 
 
 def make_grid(scene, comm=None):
@@ -57,33 +58,45 @@ def _indicator(grid, shape):
     return grid.xp.broadcast_to(inside, grid.physical.shape)
 
 
-def make_particle_body(scene, grid, ops, index, cell_center, cell_extent):
-    """Place particle ``index`` against the cell, relax its Phi (and Psi), return its Body."""
+def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static=None):
+    """Place particle ``index`` against the cell, relax its Phi (and Psi), return its Body.
+
+    ``static`` maps body names to (Phi, Psi) already computed (from a checkpoint)."""
     p = scene["particles"][index]
     m = scene["model"]
     shape = place_particle(p, cell_center, cell_extent)
     margin = interface_width(m["D_phi"])
     _check_inside(grid, f"particles.{index}", numpy.asarray(p["center"]), shape.bounding_radius(), margin)
-    indicator = _indicator(grid, shape)
-    phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"], m["static_dt"])
-    psi = phi
-    if p["D_psi"] is not None and p["D_psi"] != m["D_phi"]:
-        psi = relax_indicator(grid, ops, indicator, p["D_psi"], m["mu"], m["static_relax_time"],
+    name = f"particle {index}"
+    if static and name in static:
+        phi, psi = static[name]
+    else:
+        indicator = _indicator(grid, shape)
+        phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"],
                               m["static_dt"])
-    return Body(name=f"particle {index}", kind="particle", Phi=phi, Psi=psi, kappa=p["kappa"],
+        psi = phi
+        if p["D_psi"] is not None and p["D_psi"] != m["D_phi"]:
+            psi = relax_indicator(grid, ops, indicator, p["D_psi"], m["mu"], m["static_relax_time"],
+                                  m["static_dt"])
+    return Body(name=name, kind="particle", Phi=phi, Psi=psi, kappa=p["kappa"],
                 beta=p["beta"], lam=m["lambda"], appear_time=p["appear_time"], index=index)
 
 
-def make_substrate_body(scene, grid, ops):
+def make_substrate_body(scene, grid, ops, static=None):
     s, m = scene["substrate"], scene["model"]
-    indicator = _indicator(grid, Substrate(s["height"]))
-    phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"], m["static_dt"])
+    if static and "substrate" in static:
+        phi = static["substrate"][0]
+    else:
+        indicator = _indicator(grid, Substrate(s["height"]))
+        phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"],
+                              m["static_dt"])
     return Body(name="substrate", kind="substrate", Phi=phi, Psi=phi, kappa=s["kappa"], beta=s["beta"],
                 lam=s["lambda"])
 
 
-def build(scene, comm=None, grid=None, initial_rho=None, V0=None):
-    """Build the problem of a resolved scene (``initial_rho``/``V0`` override the tanh cell)."""
+def build(scene, comm=None, grid=None, initial_rho=None, V0=None, static=None):
+    """Build the problem of a resolved scene (``initial_rho``/``V0`` override the tanh cell,
+    ``static`` gives static fields by body name instead of relaxing them)."""
     grid = make_grid(scene, comm) if grid is None else grid
     ops = Operators(grid)
     m = scene["model"]
@@ -92,13 +105,13 @@ def build(scene, comm=None, grid=None, initial_rho=None, V0=None):
     _check_inside(grid, "the cell", center, rc, interface_width(m["D_rho"]))
     bodies = []
     if scene["substrate"]["enabled"]:
-        bodies.append(make_substrate_body(scene, grid, ops))
+        bodies.append(make_substrate_body(scene, grid, ops, static))
     pending = []
     for i, p in enumerate(scene["particles"]):
         if p["appear_time"] > 0:
             pending.append(i)
         else:
-            bodies.append(make_particle_body(scene, grid, ops, i, center, lambda e: rc))
+            bodies.append(make_particle_body(scene, grid, ops, i, center, lambda e: rc, static))
     rho = tanh_sphere(grid, center, rc, m["D_rho"]) if initial_rho is None else initial_rho
     V0 = grid.integral(rho) if V0 is None else V0
     model = PhagocytosisModel(grid, ops, Parameters.from_scene(m), bodies, V0)
@@ -108,7 +121,7 @@ def build(scene, comm=None, grid=None, initial_rho=None, V0=None):
     state = [grid.forward(rho)]
     if model.evolve_actin:
         state += [grid.zeros_spectral() for _ in range(3)]
-    return Problem(scene, grid, ops, model, state, center, pending)
+    return Problem(scene, grid, ops, model, state, center, pending, static)
 
 
 def measure_extent(grid, rho, e, radius):

@@ -109,6 +109,19 @@ def cmd_run(args):
     return run_scene(args.scene, args.set, args.out, overwrite=args.overwrite)
 
 
+def cmd_resume(args):
+    from .run import resume_run
+
+    return resume_run(args.directory, args.set, checkpoint=args.checkpoint)
+
+
+def cmd_inspect(args):
+    from .inspect import describe_file
+
+    _print0(describe_file(args.file))
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="phagompi", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -147,6 +160,17 @@ def build_parser():
                    help="replace the outputs of an earlier run in --out")
     r.set_defaults(func=cmd_run)
 
+    rs = sub.add_parser("resume", help="continue a run from its newest valid checkpoint")
+    rs.add_argument("directory")
+    rs.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="time.t_end, time.progress_every or output.* only")
+    rs.add_argument("--checkpoint", default=None, help="a named checkpoint file instead")
+    rs.set_defaults(func=cmd_resume)
+
+    ins = sub.add_parser("inspect", help="what a checkpoint or snapshot file holds")
+    ins.add_argument("file")
+    ins.set_defaults(func=cmd_inspect)
+
     sc = sub.add_parser("scenes", help="list the built-in scenes")
     sc.set_defaults(func=cmd_scenes)
     return p
@@ -156,7 +180,15 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     comm = MPI.COMM_WORLD
     try:
-        return args.func(args)
+        status = args.func(args)
+        if status == 4 and comm.Get_size() > 1:
+            # stopped by a signal, checkpoint written and files closed.  MPICH's mpirun, having
+            # forwarded the signal, reports 0 for a plain exit; MPI_Abort hands it the status.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            comm.Barrier()
+            comm.Abort(status)
+        return status
     except (ValueError, OSError) as exc:
         # bad input (raised alike on every rank): one line naming the field, exit status 2
         _print0(f"phagompi: error: {exc}", file=sys.stderr)

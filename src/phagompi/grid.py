@@ -378,5 +378,5 @@ class _CupyFFT:
         return out
 
     def backward(self, u_hat, out):
-        out[...] = self.xp.fft.irfftn(u_hat * self._n, s=self._shape)
+        out[...] = self.xp.fft.irfftn(u_hat * self._n, s=self._shape, axes=(0, 1, 2))
         return out

@@ -1,26 +1,38 @@
 """``phagompi run``: scene -> reference -> simulation -> outputs in one directory.
 
 Outputs in ``OUT`` (default ``out/<scene name>``): ``scene.toml`` (the resolved scene, loadable
-again), ``observables.csv`` (one row per output time, flushed per row) and ``run.log``.
+again), ``observables.csv`` (one row per output time, flushed per row), ``run.log``,
+``checkpoints/`` and, with ``output.snapshot_every``, ``snapshots/`` and ``fields.xdmf``.
 An ``OUT`` that already holds a run is refused unless ``--overwrite`` is given.
+Exit status: 0 done, 2 bad input or unusable checkpoint, 3 unstable, 4 stopped by a signal
+after writing a checkpoint (resume with ``phagompi resume OUT``).
 """
 
 from __future__ import annotations
 
+import copy
+import json
+import os
+import signal
 import time
 from pathlib import Path
 
 from mpi4py import MPI
 
 from . import __version__
-from .build import build
+from .build import build, make_grid
+from .checkpoint import (CheckpointError, collective_header, list_checkpoints, load_arrays,
+                         newest_valid, write_checkpoint)
 from .observables import Observables
 from .reference import a_full
-from .scene import load_scene, to_toml
-from .simulation import CSVWriter, Simulation, Unstable
+from .scene import RESUMABLE, apply_override, load_scene, resolve, to_toml
+from .signals import SignalFlag
+from .simulation import CSVWriter, Interrupted, Simulation, Unstable
+from .snapshots import SnapshotWriter
 from .timestepping import make_integrator
 
 EXIT_UNSTABLE = 3
+EXIT_INTERRUPTED = 4
 
 
 class Logger:
@@ -81,13 +93,16 @@ def describe_scene(scene):
 
 
 def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
+    """``phagompi run``: a new run in ``out``; returns the exit status."""
     comm = MPI.COMM_WORLD if comm is None else comm
     scene = load_scene(source, overrides)          # validation before any heavy work
     out = prepare_output(out or Path("out") / scene["name"], comm, overwrite)
+    if comm.Get_rank() == 0:
+        for old in list_checkpoints(out / "checkpoints"):
+            old.unlink()                            # only with --overwrite: a new run
     log = Logger(comm, out / "run.log")
     log(f"phagompi {__version__}, {comm.Get_size()} rank(s)")
     log(describe_scene(scene))
-    wall0 = time.perf_counter()
     full = {}
     if scene["numerics"]["reference"] == "auto":
         for i in range(len(scene["particles"])):
@@ -96,19 +111,116 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     log(problem.grid.describe())
     if comm.Get_rank() == 0:
         (out / "scene.toml").write_text(to_toml(scene))
-    t = scene["time"]
+    return _execute(problem, out, full, log)
+
+
+def resume_run(directory, overrides=(), checkpoint=None, comm=None):
+    """``phagompi resume``: continue the run in ``directory`` from a checkpoint."""
+    comm = MPI.COMM_WORLD if comm is None else comm
+    out = Path(directory)
+    if not (out / "observables.csv").exists():
+        raise CheckpointError(f"{out}: not a phagompi run directory (no observables.csv)")
+    log = Logger(comm, out / "run.log")
+    if checkpoint is None:
+        path, header = newest_valid(out / "checkpoints", comm, log)
+    else:
+        path = Path(checkpoint)
+        header = collective_header(path, comm)
+    saved = json.loads(header["scene"])
+    scene = _resumed_scene(path, saved, overrides)
+    grid = make_grid(scene, comm)
+    names, bodies = json.loads(header["fields"]), json.loads(header["bodies"])
+    state, static = load_arrays(path, grid, names, bodies)
+    problem = build(scene, grid=grid, V0=float(header["V0"]), static=static)
+    if problem.model.names != names:
+        raise CheckpointError(f"{path}: holds fields {names}, this scene evolves {problem.model.names}")
+    problem.state = state
+    log(f"phagompi {__version__}, {comm.Get_size()} rank(s): resuming {out} from {path} "
+        f"(t = {float(header['t']):g} s, step {int(header['step'])}, written on "
+        f"{int(header['ranks'])} rank(s))")
+    full = {int(k): v for k, v in json.loads(header["a_full"]).items()}
+    if comm.Get_rank() == 0:
+        (out / "scene.toml").write_text(to_toml(scene))
+    return _execute(problem, out, full, log, header=header)
+
+
+def _resumed_scene(path, saved, overrides):
+    """The checkpoint's scene with the allowed overrides; anything else refused."""
+    raw = {k: v for k, v in copy.deepcopy(saved).items() if k != "origin"}
+    for item in overrides:
+        apply_override(raw, item)
+    scene = resolve(raw)
+    for section, keys in scene.items():
+        if not isinstance(keys, dict) or section not in saved:
+            continue
+        for key, value in keys.items():
+            if (section, key) not in RESUMABLE and saved[section].get(key) != value:
+                raise CheckpointError(f"{path}: was written for {section}.{key} = "
+                                      f"{saved[section].get(key)!r}, not {value!r}; a resume may "
+                                      "change only time.t_end, time.progress_every and output.*")
+    if scene["particles"] != saved["particles"]:
+        raise CheckpointError(f"{path}: the particles differ from the checkpoint's; a resume may "
+                              "change only time.t_end, time.progress_every and output.*")
+    scene["origin"] = saved.get("origin", str(path))
+    return scene
+
+
+def _execute(problem, out, full, log, header=None):
+    comm = problem.grid.comm
+    scene = problem.scene
+    t, o = scene["time"], scene["output"]
     integ = make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"])
     obs = Observables(problem, full)
-    writer = CSVWriter(out / "observables.csv", obs.columns + ["step"], comm)
+    keep_rows = int(header["observables_rows"]) if header is not None else None
+    writer = CSVWriter(out / "observables.csv", obs.columns + ["step"], comm, keep_rows=keep_rows)
     sim = Simulation(problem, integ, t["t_end"], t["output_every"], obs, [writer],
                      progress_every=t["progress_every"], log=log)
+    snap_index = 0
+    if header is not None:
+        sim.step, sim.t = int(header["step"]), float(header["t"])
+        sim.rows_written = keep_rows
+        snap_index = int(header.get("snapshots", 0))
+    if o["snapshot_every"] > 0:
+        sim.snapshots = SnapshotWriter(out, problem, o["snapshot_every"], start_index=0)
+        sim.snapshots.resume(snap_index)
+        sim.snapshot_stride = max(1, int(round(o["snapshot_every"] / t["dt"])))
+    kill_at = int(os.environ.get("PHAGOMPI_TEST_SIGKILL_IN_CHECKPOINT", "0"))
+    written = [0]
+
+    def checkpointer(s):
+        written[0] += 1
+        hook = None
+        if kill_at and written[0] == kill_at:
+            hook = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731 (test only)
+        extra = {"a_full": json.dumps({str(k): v for k, v in full.items()}),
+                 "snapshots": sim.snapshots.index if sim.snapshots is not None else 0}
+        return write_checkpoint(out / "checkpoints", s, keep=o["checkpoint_keep"],
+                                kill_hook=hook, extra_attrs=extra)
+
+    sim.checkpointer = checkpointer
+    sim.checkpoint_stride = (max(1, int(round(o["checkpoint_every"] / t["dt"])))
+                             if o["checkpoint_every"] > 0 else None)
+    sim.checkpoint_wall = 60.0 * o["checkpoint_wall"] if o["checkpoint_wall"] > 0 else None
+    if sim.step >= sim.steps_total:
+        log(f"nothing to do: the run is at t = {sim.t:g} s, time.t_end = {t['t_end']:g} s")
+        writer.close()
+        return 0
+    flag = SignalFlag().install()
+    sim.signals = flag
+    wall0 = time.perf_counter()
     try:
         rows = sim.run()
     except Unstable as exc:
         log(f"phagompi: stopped: {exc}")
         return EXIT_UNSTABLE
+    except Interrupted as exc:
+        log(f"phagompi: {exc}")
+        return EXIT_INTERRUPTED
+    finally:
+        flag.restore()
     wall = time.perf_counter() - wall0
-    last = rows[-1]
+    last = rows[-1] if rows else {"t": sim.t, "A": float("nan"), "P": float("nan"),
+                                  "volume": float("nan")}
     log(f"done: t = {last['t']:g} s, A = {last['A']:.4f}, P = {last['P']:.4f}, volume "
         f"{last['volume']:.1f} ({100 * (last['volume'] / problem.model.V0 - 1):+.2f} % of V0), "
         f"{sim.step} steps, {sim.rhs_evaluations} RHS evaluations, {wall:.1f} s wall; "

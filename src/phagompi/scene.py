@@ -64,6 +64,10 @@ SECTIONS = {
     },
     "output": {
         "observables": ("bool", True, None, None, "write observables.csv"),
+        "checkpoint_every": ("num", 25.0, 0.0, 1e7, "checkpoint interval, s of simulated time (0: off)"),
+        "checkpoint_wall": ("num", 30.0, 0.0, 1e6, "checkpoint interval, minutes of wall time (0: off)"),
+        "checkpoint_keep": ("int", 2, 1, 1000, "how many of the newest checkpoints to keep"),
+        "snapshot_every": ("num", 0.0, 0.0, 1e7, "ParaView snapshot interval, s (0: off)"),
     },
     "numerics": {
         "dtype": ("choice", "float64", ("float64", "float32"), None, "real precision"),
@@ -97,6 +101,9 @@ PARTICLE = {
 }
 
 TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
+
+# what a resume may change: the end time and how the run reports
+RESUMABLE = {("time", "t_end"), ("time", "progress_every")} | {("output", k) for k in SECTIONS["output"]}
 
 
 def builtin_names():
@@ -193,6 +200,10 @@ def _check(name, spec, value):
         return value
     if kind == "num":
         return _num(name, value, lo, hi)
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise SceneError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}]")
+        return value
     if kind in ("vec3", "vec2", "ints3"):
         size = 2 if kind == "vec2" else 3
         vals = value if isinstance(value, list) else ([value] if kind == "ints3" else None)

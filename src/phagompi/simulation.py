@@ -22,16 +22,40 @@ class Unstable(RuntimeError):
     """The run blew up; the message names the time, the step, the field and a smaller dt."""
 
 
-class CSVWriter:
-    """Rank 0 appends rows to ``path``; each row is flushed as it is written."""
+class Interrupted(RuntimeError):
+    """A signal (SIGTERM, SIGINT, SIGUSR1) stopped the run after it wrote a checkpoint."""
 
-    def __init__(self, path, columns, comm):
+
+class CSVWriter:
+    """Rank 0 writes rows to ``path``; each row is flushed as it is written.
+
+    With ``keep_rows`` (a resume) the file keeps its header and its first ``keep_rows`` data
+    rows, anything after them (written after the checkpoint) is dropped, and rows are appended.
+    """
+
+    def __init__(self, path, columns, comm, keep_rows=None):
         self.columns, self.comm = columns, comm
         self._f = None
         if comm.Get_rank() == 0:
-            self._f = open(path, "w", newline="")
-            self._w = csv.writer(self._f)
-            self._w.writerow(columns)
+            if keep_rows is None:
+                self._f = open(path, "w", newline="")
+                self._w = csv.writer(self._f)
+                self._w.writerow(columns)
+            else:
+                with open(path, newline="") as f:
+                    lines = f.read().splitlines(keepends=True)
+                if not lines or lines[0].rstrip("\r\n").split(",") != list(columns):
+                    raise ValueError(f"{path}: its columns do not match this run; cannot append")
+                if len(lines) - 1 < keep_rows:
+                    raise ValueError(f"{path}: holds {len(lines) - 1} rows, the checkpoint "
+                                     f"expects {keep_rows}; cannot append without losing rows")
+                tmp = str(path) + ".tmp"
+                with open(tmp, "w", newline="") as f:
+                    f.writelines(lines[: keep_rows + 1])
+                import os
+                os.replace(tmp, path)
+                self._f = open(path, "a", newline="")
+                self._w = csv.writer(self._f)
             self._f.flush()
 
     def write(self, row):
@@ -68,7 +92,15 @@ class Simulation:
         self.step = 0
         self.t = 0.0
         self.rows = []
+        self.rows_written = 0        # data rows of the observables file up to this state
         self.rhs_evaluations = 0
+        self.checkpointer = None     # callable(sim) -> path, see phagompi.run
+        self.checkpoint_stride = None
+        self.checkpoint_wall = None  # seconds
+        self.snapshots = None
+        self.snapshot_stride = None
+        self.signals = None          # phagompi.signals.SignalFlag
+        self._last_ckpt_wall = time.perf_counter()
 
     def _present_particles(self):
         pr = self.problem
@@ -79,7 +111,8 @@ class Simulation:
             e = direction(p["theta"], p["phi"])
             rho = self.grid.backward(pr.state[0])
             com, reach = measure_extent(self.grid, rho, e, radius=p["radius"])
-            body = make_particle_body(pr.scene, self.grid, pr.ops, i, com, lambda _e, r=reach: r)
+            body = make_particle_body(pr.scene, self.grid, pr.ops, i, com, lambda _e, r=reach: r,
+                                      pr.static)
             pr.model.add_body(body)
             pr.pending.remove(i)
             self.log(f"t = {self.t:g} s: particle {i} presented at "
@@ -94,6 +127,7 @@ class Simulation:
         self.rows.append(row)
         for w in self.writers:
             w.write(row)
+        self.rows_written += 1
         if not (-0.5 <= row["rho_min"] and row["rho_max"] <= 1.5):
             raise Unstable(self._unstable_message("rho", f"rho left [-0.5, 1.5] "
                                                          f"(min {row['rho_min']:.3g}, max {row['rho_max']:.3g})"))
@@ -134,15 +168,50 @@ class Simulation:
                     eta = (self.steps_total - self.step) / rate if rate > 0 else float("nan")
                     self.log(f"t = {self.t:8.3f} s  A = {row['A']:.4f}  P = {row['P']:.4f}  "
                              f"V = {row['volume']:.1f}  {rate:6.1f} steps/s  ETA {eta:6.0f} s")
+            if self.snapshots is not None and self.step % self.snapshot_stride == 0:
+                self.snapshots.write(self.t)
+            self._control()
+        if self.checkpointer is not None:
+            path = self.checkpointer(self)
+            self.log(f"checkpoint {path} (end of run, t = {self.t:g} s)")
         for w in self.writers:
             w.close()
         return self.rows
+
+    def _control(self):
+        """Collective decisions after a step: a signal, a wall-clock or a periodic checkpoint."""
+        if self.checkpointer is None:
+            return
+        signal_seen = self.signals.seen() if self.signals is not None else 0
+        wall_due = int(self.checkpoint_wall is not None
+                       and time.perf_counter() - self._last_ckpt_wall >= self.checkpoint_wall)
+        # one reduction: every rank acts on what any rank saw
+        signal_seen, wall_due = self.grid.comm.allreduce((signal_seen, wall_due),
+                                                        op=_MAX_PAIR)
+        periodic = bool(self.checkpoint_stride) and self.step % self.checkpoint_stride == 0
+        if self.step == self.steps_total and not signal_seen:
+            return                                  # the end-of-run checkpoint follows
+        if signal_seen or wall_due or periodic:
+            path = self.checkpointer(self)
+            self._last_ckpt_wall = time.perf_counter()
+            why = ("signal " + self.signals.name(signal_seen) if signal_seen
+                   else "wall-clock interval" if wall_due else "output.checkpoint_every")
+            self.log(f"checkpoint {path} ({why}, t = {self.t:g} s, step {self.step})")
+            if signal_seen:
+                for w in self.writers:
+                    w.close()
+                raise Interrupted(f"stopped by {self.signals.name(signal_seen)} at t = {self.t:g} s "
+                                  f"(step {self.step}); resume with: phagompi resume DIR")
 
     def _counted(self, f):
         def wrapped(state, t):
             self.rhs_evaluations += 1
             return f(state, t)
         return wrapped
+
+
+def _MAX_PAIR(a, b):
+    return (max(a[0], b[0]), max(a[1], b[1]))
 
 
 def print0(*args):
