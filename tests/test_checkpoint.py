@@ -166,6 +166,7 @@ def test_sigterm_to_a_two_rank_run_checkpoints_and_resumes(tmp_path):
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 4, output
     assert "checkpoint" in output and "SIGTERM" in output
+    assert (out / "run.status").read_text() == "interrupted\n"
     ck = list_checkpoints(out / "checkpoints")
     assert len(ck) == 1
     with h5py.File(ck[0], "r") as f:
@@ -174,6 +175,7 @@ def test_sigterm_to_a_two_rank_run_checkpoints_and_resumes(tmp_path):
     r = subprocess.run(["mpirun", "-n", "2", *cli("resume", str(out), "--set", f"time.t_end={t_end}")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
+    assert (out / "run.status").read_text() == "done\n"
     ts = [float(x["t"]) for x in csv.DictReader(open(csv_path))]
     assert ts == sorted(set(ts)) and len(ts) >= rows          # no duplicated or lost rows
     assert all(abs(b - a - 0.5) < 1e-9 for a, b in zip(ts, ts[1:]))

@@ -63,3 +63,38 @@ def time_steps(sizes, steps=20, scheme="paper", dtype="float64"):
         rows.append(dict(n=n, scheme=scheme, dtype=dtype, ranks=comm.Get_size(),
                          median_ms=1e3 * statistics.median(times), min_ms=1e3 * min(times)))
     return rows
+
+
+def time_checkpoint(n, directory, repeat=3):
+    """Median wall time (s) to write and to read (verified) a checkpoint of the sphere scene
+    at n^3 (box 102.4 um), and the file size."""
+    import os
+    from pathlib import Path
+
+    from .build import build
+    from .checkpoint import list_checkpoints, load_arrays, write_checkpoint
+    from .scene import load_scene
+    from .simulation import Simulation
+    from .timestepping import make_integrator
+
+    comm = MPI.COMM_WORLD
+    scene = load_scene("sphere", [f"grid.n={n}", f"grid.dx={102.4 / n}", "numerics.reference=none",
+                                  "model.static_relax_time=0.1"])
+    problem = build(scene, comm=comm)
+    integ = make_integrator("paper", problem.grid, problem.model.linear_coefficients(), 1e-3)
+    sim = Simulation(problem, integ, 1e-3, 1e-3)
+    directory = Path(directory)
+    writes, reads = [], []
+    for k in range(repeat):
+        sim.step = k
+        comm.Barrier()
+        t0 = time.perf_counter()
+        path = write_checkpoint(directory, sim, keep=1)
+        writes.append(comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
+        comm.Barrier()
+        t0 = time.perf_counter()
+        load_arrays(path, problem.grid, problem.model.names, [b.name for b in problem.model.bodies])
+        reads.append(comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
+    size = os.path.getsize(list_checkpoints(directory)[-1]) if comm.Get_rank() == 0 else 0
+    return dict(n=n, ranks=comm.Get_size(), write_s=statistics.median(writes),
+                read_s=statistics.median(reads), size_mb=size / 1e6)

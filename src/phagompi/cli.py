@@ -63,6 +63,24 @@ def cmd_bench_step(args):
     return 0
 
 
+def cmd_bench_checkpoint(args):
+    import tempfile
+
+    from .benchmarks import time_checkpoint
+
+    comm = MPI.COMM_WORLD
+    d = comm.bcast(tempfile.mkdtemp(prefix="phagompi-bench-", dir=args.dir) if comm.Get_rank() == 0
+                   else None, root=0)
+    r = time_checkpoint(args.n, d, repeat=args.repeat)
+    _print0(f"checkpoint of the sphere scene at {r['n']}^3 on {r['ranks']} rank(s): write "
+            f"{r['write_s']:.2f} s, read+verify {r['read_s']:.2f} s, {r['size_mb']:.0f} MB (median of "
+            f"{args.repeat}, in {d})")
+    if comm.Get_rank() == 0:
+        import shutil
+        shutil.rmtree(d, ignore_errors=True)
+    return 0
+
+
 def cmd_demo(args):
     """Until the model lands: an honest check of the distributed core (diffusion of a mode)."""
     import numpy as np
@@ -146,6 +164,12 @@ def build_parser():
     st.add_argument("--scheme", default="paper", choices=["paper", "etdrk2"])
     st.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     st.set_defaults(func=cmd_bench_step)
+
+    ck = bsub.add_parser("checkpoint", help="time a checkpoint write and read")
+    ck.add_argument("--n", type=int, default=128)
+    ck.add_argument("--repeat", type=int, default=3)
+    ck.add_argument("--dir", default=None, help="where to write (default: the system temp dir)")
+    ck.set_defaults(func=cmd_bench_checkpoint)
 
     d = sub.add_parser("check-core", help="diffusion of a cosine mode against its exact solution")
     d.add_argument("--n", type=int, default=32)

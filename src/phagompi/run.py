@@ -165,6 +165,12 @@ def _resumed_scene(path, saved, overrides):
     return scene
 
 
+def _status(out, comm, word):
+    """OUT/run.status: running, done, interrupted (resume it) or unstable; for job scripts."""
+    if comm.Get_rank() == 0:
+        (out / "run.status").write_text(word + "\n")
+
+
 def _execute(problem, out, full, log, header=None):
     comm = problem.grid.comm
     scene = problem.scene
@@ -208,16 +214,20 @@ def _execute(problem, out, full, log, header=None):
     flag = SignalFlag().install()
     sim.signals = flag
     wall0 = time.perf_counter()
+    _status(out, comm, "running")
     try:
         rows = sim.run()
     except Unstable as exc:
         log(f"phagompi: stopped: {exc}")
+        _status(out, comm, "unstable")
         return EXIT_UNSTABLE
     except Interrupted as exc:
         log(f"phagompi: {exc}")
+        _status(out, comm, "interrupted")
         return EXIT_INTERRUPTED
     finally:
         flag.restore()
+    _status(out, comm, "done")
     wall = time.perf_counter() - wall0
     last = rows[-1] if rows else {"t": sim.t, "A": float("nan"), "P": float("nan"),
                                   "volume": float("nan")}
