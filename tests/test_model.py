@@ -175,3 +175,19 @@ def test_particle_presented_later_touches_the_cell():
     assert after[0]["overlap"] > 0.0
     center = np.array(scene["particles"][0]["center"])
     assert center[2] == pytest.approx(11.0 + 5.0 + 2.0, abs=1.0)
+
+
+def test_surface_tension_correction_cancels_curvature_shrinkage_of_a_sphere():
+    """c |grad rho| with c = 2/r for a sphere cancels the curvature part of Lap rho: the initial
+    rate of volume loss drops by more than 100x.  (The term is then unstable: docs/model.md.)"""
+    g = Grid(32, 0.8)
+    rho = tanh_sphere(g, [12.8] * 3, 7.0, 0.5)
+    rates = {}
+    for st in (False, True):
+        model = PhagocytosisModel(g, Operators(g), Parameters(alpha=0.0, mu=0.0,
+                                  surface_tension_correction=st), [], V0=0.0)
+        state = [g.forward(rho)]
+        new = advance(model, state, "etdrk2", 1e-3, 1)
+        rates[st] = (g.integral(g.backward(new[0])) - g.integral(rho)) / 1e-3
+    assert rates[False] < 0
+    assert abs(rates[True]) < 0.01 * abs(rates[False])

@@ -149,12 +149,16 @@ class PhagocytosisModel:
         return -rho * self._excluded
 
     def surface_tension_correction(self, grad_rho):
-        """+D_rho c |grad rho| with c = -div(grad rho / |grad rho|), |.| regularised."""
+        """+D_rho c |grad rho| with c = -div(grad rho / |grad rho|_eps), |.|_eps regularised.
+
+        Known problem (docs/model.md): on the grids tried here the explicit term is unstable.
+        """
         xp = self.xp
-        mag = xp.sqrt(grad_rho[0] ** 2 + grad_rho[1] ** 2 + grad_rho[2] ** 2 + self._eps_rho ** 2)
-        unit = [gc / mag for gc in grad_rho]
+        mag2 = grad_rho[0] ** 2 + grad_rho[1] ** 2 + grad_rho[2] ** 2
+        reg = xp.sqrt(mag2 + self._eps_rho ** 2)
+        unit = [gc / reg for gc in grad_rho]
         curvature = -self.grid.backward(self.ops.divergence(unit))
-        return self.params.D_rho * curvature * mag
+        return self.params.D_rho * curvature * xp.sqrt(mag2)
 
     def actin_source(self, grad_rho, i):
         """Component i of -sum_b beta_b Psi_b P_b(grad rho)."""

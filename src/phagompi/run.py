@@ -175,7 +175,10 @@ def _execute(problem, out, full, log, header=None):
     comm = problem.grid.comm
     scene = problem.scene
     t, o = scene["time"], scene["output"]
-    integ = make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"])
+    integ = make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
+                            tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
+    if header is not None and "dt_next" in header and getattr(integ, "adaptive", False):
+        integ.dt_next = float(header["dt_next"])
     obs = Observables(problem, full)
     keep_rows = int(header["observables_rows"]) if header is not None else None
     writer = CSVWriter(out / "observables.csv", obs.columns + ["step"], comm, keep_rows=keep_rows)
@@ -200,6 +203,8 @@ def _execute(problem, out, full, log, header=None):
             hook = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731 (test only)
         extra = {"a_full": json.dumps({str(k): v for k, v in full.items()}),
                  "snapshots": sim.snapshots.index if sim.snapshots is not None else 0}
+        if getattr(s.integrator, "adaptive", False):
+            extra["dt_next"] = s.integrator.dt_next      # the step-size controller's state
         return write_checkpoint(out / "checkpoints", s, keep=o["checkpoint_keep"],
                                 kill_hook=hook, extra_attrs=extra)
 
@@ -207,7 +212,8 @@ def _execute(problem, out, full, log, header=None):
     sim.checkpoint_stride = (max(1, int(round(o["checkpoint_every"] / t["dt"])))
                              if o["checkpoint_every"] > 0 else None)
     sim.checkpoint_wall = 60.0 * o["checkpoint_wall"] if o["checkpoint_wall"] > 0 else None
-    if sim.step >= sim.steps_total:
+    sim.checkpoint_every = o["checkpoint_every"] if o["checkpoint_every"] > 0 else None
+    if sim.t >= t["t_end"] - 1e-9 * max(1.0, t["t_end"]):
         log(f"nothing to do: the run is at t = {sim.t:g} s, time.t_end = {t['t_end']:g} s")
         writer.close()
         return 0

@@ -81,11 +81,19 @@ class Simulation:
         self.grid = problem.grid
         self.t_end = float(t_end)
         dt = integrator.dt
-        self.steps_total = int(round(self.t_end / dt))
-        if abs(self.steps_total * dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
-            raise ValueError(f"time.t_end = {t_end}: must be a multiple of time.dt = {dt}")
-        self.output_stride = max(1, int(round(output_every / dt)))
-        self.progress_stride = (max(1, int(round(progress_every / dt))) if progress_every else None)
+        self.adaptive = getattr(integrator, "adaptive", False)
+        self.output_every = float(output_every)
+        self.progress_every = progress_every
+        if self.adaptive:
+            self.steps_total = None
+            self.output_stride = self.progress_stride = None
+        else:
+            self.steps_total = int(round(self.t_end / dt))
+            if abs(self.steps_total * dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
+                raise ValueError(f"time.t_end = {t_end}: must be a multiple of time.dt = {dt}")
+            self.output_stride = max(1, int(round(output_every / dt)))
+            self.progress_stride = (max(1, int(round(progress_every / dt))) if progress_every else None)
+        self.rejections = 0
         self.observables = observables
         self.writers = list(writers)
         self.log = log or (lambda *a: None)
@@ -96,6 +104,7 @@ class Simulation:
         self.rhs_evaluations = 0
         self.checkpointer = None     # callable(sim) -> path, see phagompi.run
         self.checkpoint_stride = None
+        self.checkpoint_every = None   # s (adaptive runs)
         self.checkpoint_wall = None  # seconds
         self.snapshots = None
         self.snapshot_stride = None
@@ -135,6 +144,9 @@ class Simulation:
 
     def _unstable_message(self, field, what):
         dt = self.integrator.dt
+        if self.adaptive:
+            return (f"unstable at t = {self.t:g} s (step {self.step}): {field}: {what}; "
+                    f"lower time.tol (now {self.integrator.tol:g})")
         return (f"unstable at t = {self.t:g} s (step {self.step}): {field}: {what}; "
                 f"time.dt = {dt:g} is too large, try time.dt = {dt / 4:g}")
 
@@ -150,6 +162,8 @@ class Simulation:
         self._present_particles()
         if self.step == 0:
             self.record()
+        if self.adaptive:
+            return self._run_adaptive(nonlinear)
         wall0 = time.perf_counter()
         step0 = self.step
         while self.step < self.steps_total:
@@ -170,7 +184,11 @@ class Simulation:
                              f"V = {row['volume']:.1f}  {rate:6.1f} steps/s  ETA {eta:6.0f} s")
             if self.snapshots is not None and self.step % self.snapshot_stride == 0:
                 self.snapshots.write(self.t)
-            self._control()
+            self._control(bool(self.checkpoint_stride) and self.step % self.checkpoint_stride == 0,
+                          self.step == self.steps_total)
+        return self._finish()
+
+    def _finish(self):
         if self.checkpointer is not None:
             path = self.checkpointer(self)
             self.log(f"checkpoint {path} (end of run, t = {self.t:g} s)")
@@ -178,7 +196,62 @@ class Simulation:
             w.close()
         return self.rows
 
-    def _control(self):
+    def _run_adaptive(self, nonlinear):
+        """Adaptive steps that land exactly on every output, snapshot, checkpoint and
+        appear time; rejected steps are retried with a smaller dt and logged."""
+        pr, integ = self.problem, self.integrator
+        eps = 1e-9 * max(1.0, self.t_end)
+
+        def next_multiple(every):
+            if not every:
+                return float("inf")
+            return every * (int(self.t / every + 1e-9) + 1)
+
+        appear = sorted(pr.scene["particles"][i]["appear_time"] for i in pr.pending)
+        wall0, step0, t_prog = time.perf_counter(), self.step, self.t
+        ck_every = self.checkpoint_every if self.checkpointer is not None else None
+        snap_every = self.snapshots.every if self.snapshots is not None else None
+        while self.t < self.t_end - eps:
+            if pr.pending:
+                self._present_particles()
+            t_out, t_snap, t_ck = (next_multiple(self.output_every), next_multiple(snap_every),
+                                   next_multiple(ck_every))
+            t_event = min([self.t_end, t_out, t_snap, t_ck] + [a for a in appear if a > self.t + eps])
+            while True:
+                dt_try = integ.dt_next
+                dt = min(dt_try, t_event - self.t)
+                new, err, ok = integ.try_step(pr.state, self.t, nonlinear, dt)
+                if ok:
+                    if dt < dt_try:
+                        # a step shortened to land on an event says little about the next one
+                        integ.dt_next = dt_try
+                    break
+                self.rejections += 1
+                self.log(f"rejected step at t = {self.t:.6g} s: dt = {dt:.3g} s, error {err:.3g} "
+                         f"> time.tol; retrying with dt = {integ.dt_next:.3g} s")
+                if integ.dt_next < integ.dt_min:
+                    raise Unstable(f"adaptive step at t = {self.t:g} s fell below time.dt_min = "
+                                   f"{integ.dt_min:g} s (error {err:.3g}); the model is too stiff here")
+            pr.state = new
+            self.step += 1
+            self.t = t_event if abs(self.t + dt - t_event) <= eps else self.t + dt
+            self._check_finite()
+            hit = lambda te: abs(self.t - te) <= eps  # noqa: E731
+            if hit(t_out) or hit(self.t_end):
+                row = self.record()
+                if (self.progress_every and row is not None
+                        and (self.t - t_prog >= self.progress_every - eps or hit(self.t_end))):
+                    t_prog = self.t
+                    el = time.perf_counter() - wall0
+                    self.log(f"t = {self.t:8.3f} s  A = {row['A']:.4f}  P = {row['P']:.4f}  "
+                             f"V = {row['volume']:.1f}  dt = {integ.dt_next:.3g}  {(self.step - step0) / el:6.1f} "
+                             f"steps/s  {self.rejections} rejected")
+            if self.snapshots is not None and hit(t_snap):
+                self.snapshots.write(self.t)
+            self._control(hit(t_ck), hit(self.t_end))
+        return self._finish()
+
+    def _control(self, periodic=False, at_end=False):
         """Collective decisions after a step: a signal, a wall-clock or a periodic checkpoint."""
         if self.checkpointer is None:
             return
@@ -188,8 +261,7 @@ class Simulation:
         # one reduction: every rank acts on what any rank saw
         signal_seen, wall_due = self.grid.comm.allreduce((signal_seen, wall_due),
                                                         op=_MAX_PAIR)
-        periodic = bool(self.checkpoint_stride) and self.step % self.checkpoint_stride == 0
-        if self.step == self.steps_total and not signal_seen:
+        if at_end and not signal_seen:
             return                                  # the end-of-run checkpoint follows
         if signal_seen or wall_due or periodic:
             path = self.checkpointer(self)

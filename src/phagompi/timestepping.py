@@ -9,6 +9,8 @@ neither the geometry nor the biology.
   ``u <- exp(L dt) (u + dt N(u))``.  First order.
 * ``etdrk2`` -- exponential time differencing Runge-Kutta 2 (Cox & Matthews 2002): the linear
   part exact, the rest second order.
+* ``adaptive`` -- ETDRK2 with an embedded ETD-Euler error estimate and step-size control to
+  ``time.tol``.
 """
 
 from __future__ import annotations
@@ -84,12 +86,79 @@ class ETDRK2(Integrator):
                 for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
 
 
-SCHEMES = {"paper": PaperScheme, "etdrk2": ETDRK2}
+class AdaptiveETDRK2(ETDRK2):
+    """ETDRK2 with its embedded first-order (ETD Euler) solution as error estimate.
+
+    The difference of the two is ``E = dt phi2 (N(a) - N(u))``, available at no extra cost.
+    The error of a step is ``max_i RMS(E_i) / RMS(rho)`` over the fields (RMS over the box,
+    by Parseval); a step is accepted when it is <= ``tol``.  The next step is
+    ``dt * clip(0.9 (tol/err)^(1/2), 0.2, 1.5)`` (no growth right after a rejection), at most
+    ``dt_max``.  The phi-functions of the last few step sizes are cached.
+    """
+
+    name = "adaptive"
+    adaptive = True
+
+    def __init__(self, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8):
+        self.tol, self.dt_max, self.dt_min = float(tol), float(dt_max), float(dt_min)
+        self._cache = {}
+        super().__init__(grid, linear, dt)
+        self.dt_next = float(dt)
+        self.accepted = self.rejected = 0
+        self._just_rejected = False
+
+    def set_dt(self, dt):
+        self.dt = float(dt)
+        key = self.dt
+        if key not in self._cache:
+            if len(self._cache) >= 4:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = {coef: self._make((-coef[0] * self.grid.k2 - coef[1]) * self.dt)
+                                for coef in set(self.linear)}
+        self._factors = self._cache[key]
+
+    def try_step(self, state, t, nonlinear, dt):
+        """One trial step of size dt: (new state, error / tol... , accepted)."""
+        self.set_dt(dt)
+        g = self.grid
+        n0 = nonlinear(state, t)
+        a = []
+        for i, (u, nu) in enumerate(zip(state, n0)):
+            e, phi1, _ = self.factors(i)
+            a.append(e * u + dt * phi1 * nu)
+        n1 = nonlinear(a, t + dt)
+        new, err2 = [], 0.0
+        for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1)):
+            corr = dt * self.factors(i)[2] * (n1i - n0i)
+            new.append(ai + corr)
+            err2 = max(err2, g.spectral_sum_squares(corr))
+        scale = max(g.spectral_sum_squares(state[0]), 1e-300)
+        err = (err2 / scale) ** 0.5
+        ratio = err / self.tol
+        fac = FAC_MAX if ratio == 0 else min(FAC_MAX, max(0.2, 0.9 * ratio ** -0.5))
+        if ratio <= 1.0:
+            if self._just_rejected:
+                fac = min(fac, 1.0)
+            self._just_rejected = False
+            self.dt_next = min(self.dt_max, dt * fac)
+            self.accepted += 1
+            return new, err, True
+        self._just_rejected = True
+        self.dt_next = dt * min(fac, 0.9)
+        self.rejected += 1
+        return state, err, False
 
 
-def make_integrator(name, grid, linear, dt):
+FAC_MAX = 1.5   # growth cap: near the explicit stability limit larger caps were rejected often
+
+SCHEMES = {"paper": PaperScheme, "etdrk2": ETDRK2, "adaptive": AdaptiveETDRK2}
+
+
+def make_integrator(name, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8):
     try:
         cls = SCHEMES[name]
     except KeyError:
         raise ValueError(f"time.scheme = {name!r}: allowed values are {', '.join(SCHEMES)}") from None
+    if cls is AdaptiveETDRK2:
+        return cls(grid, linear, dt, tol=tol, dt_max=dt_max, dt_min=dt_min)
     return cls(grid, linear, dt)
