@@ -177,17 +177,18 @@ def test_particle_presented_later_touches_the_cell():
     assert center[2] == pytest.approx(11.0 + 5.0 + 2.0, abs=1.0)
 
 
-def test_surface_tension_correction_cancels_curvature_shrinkage_of_a_sphere():
-    """c |grad rho| with c = 2/r for a sphere cancels the curvature part of Lap rho: the initial
-    rate of volume loss drops by more than 100x.  (The term is then unstable: docs/model.md.)"""
+def test_surface_tension_correction_removes_curvature_shrinkage_of_a_sphere():
+    """Without the correction an r = 7 sphere (mu = 0) shrinks by curvature (R^2 = R0^2 - 4 D t);
+    with it the curvature motion is cancelled: the volume stays within 1 % over 8 s, rho in range."""
     g = Grid(32, 0.8)
     rho = tanh_sphere(g, [12.8] * 3, 7.0, 0.5)
-    rates = {}
+    V0 = g.integral(rho)
+    change = {}
     for st in (False, True):
         model = PhagocytosisModel(g, Operators(g), Parameters(alpha=0.0, mu=0.0,
                                   surface_tension_correction=st), [], V0=0.0)
-        state = [g.forward(rho)]
-        new = advance(model, state, "etdrk2", 1e-3, 1)
-        rates[st] = (g.integral(g.backward(new[0])) - g.integral(rho)) / 1e-3
-    assert rates[False] < 0
-    assert abs(rates[True]) < 0.01 * abs(rates[False])
+        out = g.backward(advance(model, [g.forward(rho)], "paper", 0.01, 800)[0])
+        change[st] = g.integral(out) / V0 - 1
+        assert -0.01 < g.min(out) and g.max(out) < 1.01
+    assert change[False] < -0.3
+    assert abs(change[True]) < 0.01

@@ -2,8 +2,7 @@
 
 For each: the adaptive scheme finishes with the volume within 1 % and rho in [-0.05, 1.05];
 each fixed-dt scheme at dt = 0.02 either matches the adaptive run (overlap and P within 3 %) or
-stops with the clear instability message.  The surface-tension correction is not among them: it
-is unstable on these grids at every dt tried (docs/model.md, known problems).
+stops with the clear instability message.
 """
 
 import pytest
@@ -29,6 +28,7 @@ CASES = {
     "thin-spherocylinder": ["particles.0.shape=spherocylinder", "particles.0.length=6",
                             "particles.0.contact=side"],
     "large-bead": ["grid.n=[32,32,40]", "cell.center=[12.8,12.8,10.0]", "particles.0.radius=4.8"],
+    "surface-tension": ["model.surface_tension_correction=true"],
 }
 
 

@@ -81,6 +81,21 @@ def cmd_bench_checkpoint(args):
     return 0
 
 
+def cmd_bench_wp(args):
+    from . import workprecision as wp
+
+    res = wp.study(quick=args.quick, log=_print0)
+    _print0(wp.table(res))
+    if MPI.COMM_WORLD.Get_rank() == 0:
+        if args.json:
+            wp.write_json(res, args.json)
+            print(f"wrote {args.json}")
+        if args.plot:
+            wp.plot(res, args.plot)
+            print(f"wrote {args.plot}")
+    return 0
+
+
 def cmd_demo(args):
     """Until the model lands: an honest check of the distributed core (diffusion of a mode)."""
     import numpy as np
@@ -170,6 +185,12 @@ def build_parser():
     ck.add_argument("--repeat", type=int, default=3)
     ck.add_argument("--dir", default=None, help="where to write (default: the system temp dir)")
     ck.set_defaults(func=cmd_bench_checkpoint)
+
+    w = bsub.add_parser("wp", help="work-precision study of the time schemes")
+    w.add_argument("--quick", action="store_true", help="a few cases on the coarse grid only")
+    w.add_argument("--json", default=None)
+    w.add_argument("--plot", default=None, help="PNG path")
+    w.set_defaults(func=cmd_bench_wp)
 
     d = sub.add_parser("check-core", help="diffusion of a cosine mode against its exact solution")
     d.add_argument("--n", type=int, default=32)

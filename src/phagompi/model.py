@@ -148,17 +148,25 @@ class PhagocytosisModel:
         """-rho sum_b lambda_b Phi_b^2."""
         return -rho * self._excluded
 
-    def surface_tension_correction(self, grad_rho):
-        """+D_rho c |grad rho| with c = -div(grad rho / |grad rho|_eps), |.|_eps regularised.
+    def surface_tension_correction(self, rho_hat, grad_rho):
+        """+D_rho c |grad rho|, c = -div(grad rho / |grad rho|), in the equivalent form
+        D_rho (n.H.n - Lap rho): H the Hessian of rho, n = grad rho / |grad rho|_eps.
 
-        Known problem (docs/model.md): on the grids tried here the explicit term is unstable.
+        The two agree wherever grad rho != 0 (c |grad rho| = n.H.n - Lap rho for a unit n);
+        this one never differentiates n, whose spectral divergence rang and blew up (measured,
+        docs/model.md).  Where |grad rho| << eps, n -> 0 and the term tends to -D_rho Lap rho.
         """
-        xp = self.xp
+        g, xp, ik = self.grid, self.xp, self.ops._ik
         mag2 = grad_rho[0] ** 2 + grad_rho[1] ** 2 + grad_rho[2] ** 2
-        reg = xp.sqrt(mag2 + self._eps_rho ** 2)
-        unit = [gc / reg for gc in grad_rho]
-        curvature = -self.grid.backward(self.ops.divergence(unit))
-        return self.params.D_rho * curvature * xp.sqrt(mag2)
+        inv = 1.0 / xp.sqrt(mag2 + self._eps_rho ** 2)
+        n = [gc * inv for gc in grad_rho]
+        out = None
+        for i in range(3):
+            for j in range(i, 3):
+                h = g.backward(ik[i] * ik[j] * rho_hat)
+                w = n[i] * n[j] - 1.0 if i == j else 2.0 * n[i] * n[j]
+                out = w * h if out is None else out + w * h
+        return self.params.D_rho * out
 
     def actin_source(self, grad_rho, i):
         """Component i of -sum_b beta_b Psi_b P_b(grad rho)."""
@@ -193,7 +201,7 @@ class PhagocytosisModel:
         if self._excluded is not None:
             n_rho += self.excluded_volume(rho)
         if self.params.surface_tension_correction:
-            n_rho += self.surface_tension_correction(grad_rho)
+            n_rho += self.surface_tension_correction(state[0], grad_rho)
         out = [g.forward(n_rho)]
         if self.evolve_actin:
             for i in range(3):
