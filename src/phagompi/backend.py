@@ -14,6 +14,13 @@ from types import ModuleType
 
 import numpy
 
+try:  # fused element-wise evaluation on the CPU
+    import numexpr as _numexpr
+
+    _numexpr.set_num_threads(1)     # one thread per MPI rank; see set_threads
+except ImportError:  # pragma: no cover - numexpr is a dependency
+    _numexpr = None
+
 DTYPES = {"float64": (numpy.float64, numpy.complex128), "float32": (numpy.float32, numpy.complex64)}
 
 
@@ -33,6 +40,20 @@ class Backend:
         if self.name == "numpy":
             return numpy.asarray(a)
         return self.xp.asnumpy(a)
+
+    def evaluate(self, expr, variables, out=None):
+        """Evaluate an element-wise expression of arrays and scalars in one fused pass.
+
+        numpy: numexpr when installed (one pass over memory, no temporaries), else plain numpy;
+        cupy: the expression on device arrays.  The physics writes each term once, as text.
+        """
+        if self.name == "numpy" and _numexpr is not None:
+            return _numexpr.evaluate(expr, local_dict=variables, out=out, casting="same_kind")
+        result = eval(expr, {"__builtins__": {}}, dict(variables))  # noqa: S307 (our own terms)
+        if out is None:
+            return result
+        out[...] = result
+        return out
 
     def from_host(self, a):
         """Return the numpy array ``a`` on this backend's device."""
@@ -66,3 +87,9 @@ def real_and_complex(dtype: str):
         return DTYPES[dtype]
     except KeyError:
         raise ValueError(f"numerics.dtype = {dtype!r}: allowed values are 'float64', 'float32'") from None
+
+
+def set_threads(n):
+    """Threads for the fused element-wise kernels on the CPU (default 1 per rank)."""
+    if _numexpr is not None:
+        _numexpr.set_num_threads(int(n))

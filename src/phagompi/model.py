@@ -126,27 +126,54 @@ class PhagocytosisModel:
         return True
 
     # ---------------------------------------------------------------- the terms, named as in the paper
+    # Each term is written once, as an element-wise expression (evaluated fused by the backend);
+    # rho, delta, gx/gy/gz = grad rho, px/py/pz = p, ax/ay/az = sum_b kappa_b grad Phi_b,
+    # X = sum_b lambda_b Phi_b^2.
+    TERMS = {
+        "double_well": "-rho * (1 - rho) * (delta - rho)",
+        "actin_ratcheting": "-alpha * (px * gx + py * gy + pz * gz)",
+        "adhesion": "-(ax * gx + ay * gy + az * gz)",
+        "excluded_volume": "-rho * X",
+    }
+
+    def _vars(self, rho=None, grad_rho=None, p=None, delta=None):
+        v = {"alpha": self.params.alpha}
+        if rho is not None:
+            v["rho"] = rho
+        if delta is not None:
+            v["delta"] = delta
+        if grad_rho is not None:
+            v.update(gx=grad_rho[0], gy=grad_rho[1], gz=grad_rho[2])
+        if p is not None:
+            v.update(px=p[0], py=p[1], pz=p[2])
+        if self._adhesion is not None:
+            v.update(ax=self._adhesion[0], ay=self._adhesion[1], az=self._adhesion[2])
+        if self._excluded is not None:
+            v["X"] = self._excluded
+        return v
+
+    def _term(self, name, **fields):
+        return self.grid.backend.evaluate(self.TERMS[name], self._vars(**fields))
+
     def volume_constraint(self, rho):
         """delta[rho] = 1/2 + mu (Int rho - V0)."""
         return 0.5 + self.params.mu * (self.grid.integral(rho) - self.V0)
 
-    @staticmethod
-    def double_well(rho, delta):
+    def double_well(self, rho, delta):
         """-rho (1 - rho) (delta - rho)."""
-        return -rho * (1.0 - rho) * (delta - rho)
+        return self._term("double_well", rho=rho, delta=delta)
 
     def actin_ratcheting(self, p, grad_rho):
         """-alpha p . grad rho."""
-        return -self.params.alpha * (p[0] * grad_rho[0] + p[1] * grad_rho[1] + p[2] * grad_rho[2])
+        return self._term("actin_ratcheting", p=p, grad_rho=grad_rho)
 
     def adhesion(self, grad_rho):
         """-sum_b kappa_b grad Phi_b . grad rho."""
-        a = self._adhesion
-        return -(a[0] * grad_rho[0] + a[1] * grad_rho[1] + a[2] * grad_rho[2])
+        return self._term("adhesion", grad_rho=grad_rho)
 
     def excluded_volume(self, rho):
         """-rho sum_b lambda_b Phi_b^2."""
-        return -rho * self._excluded
+        return self._term("excluded_volume", rho=rho)
 
     def surface_tension_correction(self, rho_hat, grad_rho):
         """+D_rho c |grad rho|, c = -div(grad rho / |grad rho|), in the equivalent form
@@ -168,47 +195,67 @@ class PhagocytosisModel:
                 out = w * h if out is None else out + w * h
         return self.params.D_rho * out
 
-    def actin_source(self, grad_rho, i):
-        """Component i of -sum_b beta_b Psi_b P_b(grad rho)."""
-        out = -self._source_total * grad_rho[i]
-        for coef, n in self._sources:
-            ndotg = n[0] * grad_rho[0] + n[1] * grad_rho[1] + n[2] * grad_rho[2]
-            out = out + coef * n[i] * ndotg
+    def actin_source_and_sink(self, grad_rho, p):
+        """The three components of -sum_b beta_b Psi_b P_b(grad rho) - (sum_b Phi_b^2) p.
+
+        P_b(g) = g - n_b (n_b . g): with s_b = beta_b Psi_b (n_b . g), component i is
+        -B g_i + sum_b s_b n_b,i - S p_i, B = sum_b beta_b Psi_b, S = sum_b Phi_b^2
+        (-p/tau is in the linear part).  One fused pass per body and per component.
+        """
+        be = self.grid.backend
+        v = {"gx": grad_rho[0], "gy": grad_rho[1], "gz": grad_rho[2]}
+        terms = [[] for _ in range(3)]
+        if self._source_total is not None:
+            v["B"] = self._source_total
+            for i, gname in enumerate(("gx", "gy", "gz")):
+                terms[i].append(f"-B * {gname}")
+            for b, (coef, n) in enumerate(self._sources):
+                v[f"s{b}"] = be.evaluate("c * (nx * gx + ny * gy + nz * gz)",
+                                         {"c": coef, "nx": n[0], "ny": n[1], "nz": n[2], **v})
+                for i in range(3):
+                    v[f"n{b}{i}"] = n[i]
+                    terms[i].append(f"s{b} * n{b}{i}")
+        if self._sink is not None:
+            v["S"] = self._sink
+            for i, pname in enumerate(("px", "py", "pz")):
+                v[pname] = p[i]
+                terms[i].append(f"-S * {pname}")
+        out = []
+        for i in range(3):
+            out.append(be.evaluate(" + ".join(terms[i]), v) if terms[i] else self.grid.zeros())
         return out
 
-    def actin_sink(self, p_i):
-        """-(sum_b Phi_b^2) p_i (no actin inside a body); -p/tau is in the linear part."""
-        return -self._sink * p_i
-
     # ---------------------------------------------------------------- right-hand side
-    def fields(self, state):
+    def fields(self, state, buffers=None):
         """Physical rho, grad rho and p (p is None without actin) of a spectral state."""
         g = self.grid
-        rho = g.backward(state[0])
-        grad_rho = self.ops.gradient(state[0])
-        p = [g.backward(s) for s in state[1:4]] if self.evolve_actin else None
+        if buffers is None:
+            buffers = [g.zeros() for _ in range(4 + 3 * self.evolve_actin)]
+        rho = g.backward(state[0], buffers[0])
+        grad_rho = self.ops.gradient(state[0], out=tuple(buffers[1:4]))
+        p = ([g.backward(s, b) for s, b in zip(state[1:4], buffers[4:7])]
+             if self.evolve_actin else None)
         return rho, grad_rho, p
 
     def nonlinear(self, state, t):
         """Spectral coefficients of every non-linear-constant term of eqs. (1)-(2)."""
         g = self.grid
-        rho, grad_rho, p = self.fields(state)
-        n_rho = self.double_well(rho, self.volume_constraint(rho))
+        if getattr(self, "_buffers", None) is None:
+            self._buffers = [g.zeros() for _ in range(5 + 3 * self.evolve_actin)]
+        rho, grad_rho, p = self.fields(state, self._buffers)
+        delta = self.volume_constraint(rho)
+        names = ["double_well"]
         if self.evolve_actin and self.params.alpha > 0:
-            n_rho += self.actin_ratcheting(p, grad_rho)
+            names.append("actin_ratcheting")
         if self._adhesion is not None:
-            n_rho += self.adhesion(grad_rho)
+            names.append("adhesion")
         if self._excluded is not None:
-            n_rho += self.excluded_volume(rho)
+            names.append("excluded_volume")
+        expr = " + ".join(f"({self.TERMS[n]})" for n in names)
+        n_rho = g.backend.evaluate(expr, self._vars(rho, grad_rho, p, delta), out=self._buffers[-1])
         if self.params.surface_tension_correction:
             n_rho += self.surface_tension_correction(state[0], grad_rho)
         out = [g.forward(n_rho)]
         if self.evolve_actin:
-            for i in range(3):
-                n_p = self.grid.zeros()
-                if self._source_total is not None:
-                    n_p = self.actin_source(grad_rho, i)
-                if self._sink is not None:
-                    n_p = n_p + self.actin_sink(p[i])
-                out.append(g.forward(n_p))
+            out += [g.forward(c) for c in self.actin_source_and_sink(grad_rho, p)]
         return out

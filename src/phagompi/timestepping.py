@@ -59,8 +59,9 @@ class PaperScheme(Integrator):
 
     def step(self, state, t, nonlinear):
         n = nonlinear(state, t)
-        dt = self.dt
-        return [self.factors(i)[0] * (u + dt * nu) for i, (u, nu) in enumerate(zip(state, n))]
+        ev = self.grid.backend.evaluate
+        return [ev("E * (u + dt * nu)", {"E": self.factors(i)[0], "u": u, "dt": self.dt, "nu": nu}, out=nu)
+                for i, (u, nu) in enumerate(zip(state, n))]
 
 
 class ETDRK2(Integrator):
@@ -75,14 +76,15 @@ class ETDRK2(Integrator):
         return (self.xp.exp(z), phi1, phi2)
 
     def step(self, state, t, nonlinear):
-        dt = self.dt
+        dt, ev = self.dt, self.grid.backend.evaluate
         n0 = nonlinear(state, t)
         a = []
         for i, (u, nu) in enumerate(zip(state, n0)):
             e, phi1, _ = self.factors(i)
-            a.append(e * u + dt * phi1 * nu)
+            a.append(ev("e * u + dt * phi1 * nu", {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}))
         n1 = nonlinear(a, t + dt)
-        return [ai + dt * self.factors(i)[2] * (n1i - n0i)
+        return [ev("ai + dt * phi2 * (n1i - n0i)", {"ai": ai, "dt": dt, "phi2": self.factors(i)[2],
+                                                     "n1i": n1i, "n0i": n0i}, out=n1i)
                 for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
 
 
