@@ -192,3 +192,19 @@ def test_surface_tension_correction_removes_curvature_shrinkage_of_a_sphere():
         assert -0.01 < g.min(out) and g.max(out) < 1.01
     assert change[False] < -0.3
     assert abs(change[True]) < 0.01
+
+
+def test_a_scene_computes_only_what_it_needs():
+    """No actin arrays when alpha = beta = 0; Psi is Phi's own array unless D_psi is given."""
+    plain = build(small_scene("model.alpha=0", "model.beta=0"))
+    assert plain.model.names == ["rho"] and len(plain.state) == 1
+    body = plain.model.bodies[0]
+    assert body.Psi is body.Phi and body.normal is None       # no projector without beta
+    own = build(small_scene("particles.0.D_psi=1.5")).model.bodies[0]
+    assert own.Psi is not own.Phi
+    # both hold the step function's volume (appendix A: relaxation at fixed volume), and the
+    # larger D_psi gives a wider nucleation field: Psi reaches farther out than Phi
+    g = plain.grid
+    assert g.sum(own.Psi) == pytest.approx(g.sum(own.Phi), rel=1e-10)
+    far = own.Phi < 1e-3
+    assert g.sum(np.where(far, own.Psi, 0.0)) > 2 * g.sum(np.where(far, own.Phi, 0.0))

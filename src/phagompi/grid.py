@@ -21,10 +21,22 @@ and diagnostics.
 
 from __future__ import annotations
 
+import atexit
+import weakref
 from dataclasses import dataclass
 
 import numpy
 from mpi4py import MPI
+
+_LIVE = weakref.WeakSet()
+
+
+@atexit.register
+def _release_plans():
+    """Free the MPI datatypes and sub-communicators of every plan before MPI_Finalize (which
+    mpi4py runs later at exit); MPICH otherwise reports them as leaked handles."""
+    for grid in list(_LIVE):
+        grid.close()
 
 from .backend import Backend, get_backend, real_and_complex
 
@@ -133,6 +145,16 @@ class Grid:
         else:
             self.physical = self.real
         self._build_wavenumbers()
+        _LIVE.add(self)
+
+    def close(self):
+        """Release the transform plans' MPI resources (the grid is unusable afterwards)."""
+        for fft in (self._fft, self._fft_pad):
+            if fft is not None and hasattr(fft, "destroy") and MPI.Is_initialized() \
+                    and not MPI.Is_finalized():
+                fft.destroy()
+        self._fft = self._fft_pad = None
+        _LIVE.discard(self)
 
     # ------------------------------------------------------------------ description
     @property

@@ -68,7 +68,7 @@ def cache_key(ref):
                                                       "reference_dt")},
         "particle": {k: p[k] for k in ("shape", "radius", "semi_axes", "length", "axis", "kappa",
                                        "beta", "D_psi")},
-        "version": 2,
+        "version": 3,
     }
     text = json.dumps(parts, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20], parts

@@ -3,10 +3,12 @@
 A body's field Phi starts as the pixel-wise step function of its shape and is relaxed for a
 time ``t_relax`` (the paper: 2 s) with the volume-conserving Allen-Cahn dynamics
 
-    dPhi/dt = D_Phi Lap Phi - Phi (1 - Phi) (delta[Phi] - Phi),
-    delta[Phi] = 1/2 + mu (Int Phi - V_Phi),
+    dPhi/dt = D_Phi Lap Phi - Phi (1 - Phi) (delta - Phi),
 
-V_Phi the volume of the step function; diffusion exact in Fourier space, the rest explicit
+at fixed volume: delta = Int Phi^2 (1 - Phi) / Int Phi (1 - Phi) makes the reaction term
+integrate to zero, and diffusion conserves the mean, so Int Phi stays the volume of the step
+function exactly (a penalty mu (Int Phi - V) with the cell's mu = 0.02 let an r = 2 particle
+lose 17 % of its volume in 2 s: measured).  Diffusion exact in Fourier space, the rest explicit
 (step ``dt``).  The result is then frozen.  Psi, the actin-nucleation field, is the same array
 as Phi unless the scene gives the body its own D_psi: then the step function is relaxed again
 with D_psi, which sets its decay length (interface width ~ sqrt(8 D_psi)).
@@ -23,10 +25,11 @@ def interface_width(D):
 
 
 def relax_indicator(grid, ops, indicator, D, mu, t_relax, dt):
-    """Relax a 0/1 indicator (physical layout) as in appendix A; returns the smooth field."""
+    """Relax a 0/1 indicator (physical layout) as in appendix A; returns the smooth field.
+
+    ``mu`` is kept for the signature's sake: the volume is held exactly (module docstring)."""
     xp = grid.xp
     phi = xp.asarray(indicator, dtype=grid.real_dtype)
-    target = grid.integral(phi)
     phi_hat = grid.forward(phi)
     steps = int(round(t_relax / dt)) if t_relax > 0 else 0
     if steps == 0:
@@ -35,7 +38,9 @@ def relax_indicator(grid, ops, indicator, D, mu, t_relax, dt):
     prop = ops.diffusion_propagator(D, h)
     for _ in range(steps):
         grid.backward(phi_hat, phi)
-        delta = 0.5 + mu * (grid.integral(phi) - target)
+        w = phi * (1.0 - phi)
+        denom = grid.sum(w)
+        delta = grid.sum(w * phi) / denom if denom > 0 else 0.5
         reaction = -phi * (1.0 - phi) * (delta - phi)
         phi_hat = prop * (phi_hat + h * grid.forward(reaction))
     return grid.backward(phi_hat, phi)
