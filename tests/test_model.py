@@ -112,21 +112,21 @@ def test_volume_constraint_holds_volume():
     assert abs(free[-1]["volume"] / V0 - 1) > 3 * abs(rows[-1]["volume"] / V0 - 1)
 
 
-def test_rotation_by_90_degrees_gives_same_observables():
-    """Particle at +z versus +x of a cell at the box centre (a grid point): the same physics."""
-    a, _ = run_observables(small_scene("particles.0.theta=0"), t_end=2.0)
-    b, _ = run_observables(small_scene("particles.0.theta=90"), t_end=2.0)
+def assert_same_observables(override_a, override_b):
+    a, _ = run_observables(small_scene(override_a), t_end=2.0)
+    b, _ = run_observables(small_scene(override_b), t_end=2.0)
     for ra, rb in zip(a, b):
         for key in ("overlap", "P", "volume"):
             assert ra[key] == pytest.approx(rb[key], rel=1e-10, abs=1e-12)
+
+
+def test_rotation_by_90_degrees_gives_same_observables():
+    """Particle at +z versus +x of a cell at the box centre (a grid point): the same physics."""
+    assert_same_observables("particles.0.theta=0", "particles.0.theta=90")
 
 
 def test_shift_by_whole_cells_gives_same_observables():
-    a, _ = run_observables(small_scene("cell.center=[12.8,12.8,11.2]"), t_end=2.0)
-    b, _ = run_observables(small_scene("cell.center=[14.4,11.2,12.0]"), t_end=2.0)
-    for ra, rb in zip(a, b):
-        for key in ("overlap", "P", "volume"):
-            assert ra[key] == pytest.approx(rb[key], rel=1e-10, abs=1e-12)
+    assert_same_observables("cell.center=[12.8,12.8,11.2]", "cell.center=[14.4,11.2,12.0]")
 
 
 @pytest.mark.mpi(min_size=2)

@@ -96,7 +96,7 @@ def cmd_bench_wp(args):
     return 0
 
 
-def cmd_demo(args):
+def cmd_check_core(args):
     """Until the model lands: an honest check of the distributed core (diffusion of a mode)."""
     import numpy as np
 
@@ -194,7 +194,7 @@ def build_parser():
 
     d = sub.add_parser("check-core", help="diffusion of a cosine mode against its exact solution")
     d.add_argument("--n", type=int, default=32)
-    d.set_defaults(func=cmd_demo)
+    d.set_defaults(func=cmd_check_core)
 
     r = sub.add_parser("run", help="run a scene (a TOML file or a built-in name; default: demo)")
     r.add_argument("scene", nargs="?", default=None)

@@ -38,6 +38,12 @@ def theta_direction(theta_deg, phi_deg):
     return numpy.array([math.cos(t) * math.cos(f), math.cos(t) * math.sin(f), -math.sin(t)])
 
 
+def _axial(dx, dy, dz, axis):
+    """(s, q2): the offset's component along the unit ``axis`` and its squared distance from it."""
+    s = dx * axis[0] + dy * axis[1] + dz * axis[2]
+    return s, dx * dx + dy * dy + dz * dz - s * s
+
+
 @dataclass
 class Sphere:
     center: numpy.ndarray
@@ -67,9 +73,7 @@ class Spheroid:
     axis: numpy.ndarray
 
     def inside(self, dx, dy, dz):
-        u = self.axis
-        s = dx * u[0] + dy * u[1] + dz * u[2]
-        q2 = dx * dx + dy * dy + dz * dz - s * s
+        s, q2 = _axial(dx, dy, dz, self.axis)
         return q2 / self.a ** 2 + s * s / self.c ** 2 <= 1.0
 
     def extent(self, e):
@@ -94,12 +98,10 @@ class Spherocylinder:
     axis: numpy.ndarray
 
     def inside(self, dx, dy, dz):
-        u = self.axis
-        s = dx * u[0] + dy * u[1] + dz * u[2]
+        s, q2 = _axial(dx, dy, dz, self.axis)
         h = 0.5 * self.length
-        sc = numpy.clip(s, -h, h)
-        d2 = (dx - sc * u[0]) ** 2 + (dy - sc * u[1]) ** 2 + (dz - sc * u[2]) ** 2
-        return d2 <= self.radius ** 2
+        beyond = numpy.maximum(numpy.abs(s) - h, 0.0)   # axial distance past the cylinder part
+        return q2 + beyond * beyond <= self.radius ** 2
 
     def extent(self, e):
         return self.radius + 0.5 * self.length * abs(float(numpy.dot(unit(e), self.axis)))

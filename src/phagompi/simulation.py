@@ -16,6 +16,7 @@ import time
 from mpi4py import MPI
 
 from .build import make_particle_body, measure_extent
+from .geometry import direction
 
 
 class Unstable(RuntimeError):
@@ -116,7 +117,6 @@ class Simulation:
         due = [i for i in pr.pending if pr.scene["particles"][i]["appear_time"] <= self.t + 1e-12]
         for i in due:
             p = pr.scene["particles"][i]
-            from .geometry import direction
             e = direction(p["theta"], p["phi"])
             rho = self.grid.backward(pr.state[0])
             com, reach = measure_extent(self.grid, rho, e, radius=p["radius"])
@@ -151,10 +151,16 @@ class Simulation:
                 f"time.dt = {dt:g} is too large, try time.dt = {dt / 4:g}")
 
     def _check_finite(self):
-        model = self.problem.model
-        for name, s in zip(model.names, self.problem.state):
-            if not self.grid.all_finite(s):
-                raise Unstable(self._unstable_message(name, "non-finite values"))
+        """One reduction per step: a bit per field that is not finite on some rank."""
+        model, xp = self.problem.model, self.grid.xp
+        local = 0
+        for k, s in enumerate(self.problem.state):
+            if not bool(xp.all(xp.isfinite(s))):
+                local |= 1 << k
+        bad = self.grid.comm.allreduce(local, op=MPI.BOR)
+        if bad:
+            name = model.names[(bad & -bad).bit_length() - 1]
+            raise Unstable(self._unstable_message(name, "non-finite values"))
 
     def run(self):
         pr, integ = self.problem, self.integrator
