@@ -218,6 +218,7 @@ def build_parser():
 
     sc = sub.add_parser("scenes", help="list the built-in scenes")
     sc.set_defaults(func=cmd_scenes)
+    from .reduced.run import add_parser as _add_reduced; _add_reduced(sub)
     return p
 
 

@@ -39,8 +39,9 @@ class Body:
     lam: float
     appear_time: float = 0.0
     index: int | None = None    # particle index
-    normal: tuple | None = field(default=None, repr=False)
+    normal: tuple | None = field(default=None, repr=False)   # given, or made from grad Phi
     grad: tuple | None = field(default=None, repr=False)
+    actin_sink: bool = True     # False drops its -Phi^2 p (the reduced model's comparison run)
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ class PhagocytosisModel:
     def _prepare_body(self, b):
         grid, xp = self.grid, self.xp
         b.grad = self.ops.gradient(grid.forward(b.Phi))
-        if b.beta > 0:
+        if b.beta > 0 and b.normal is None:
             mag2 = b.grad[0] ** 2 + b.grad[1] ** 2 + b.grad[2] ** 2
             eps = self.params.projector_eps * grid.max(xp.sqrt(mag2))
             inv = 1.0 / xp.sqrt(mag2 + eps * eps)
@@ -119,7 +120,8 @@ class PhagocytosisModel:
                           if adh else None)
         exc = [b for b in active if b.lam > 0]
         self._excluded = sum(b.lam * b.Phi ** 2 for b in exc) if exc else None
-        self._sink = sum(b.Phi ** 2 for b in active) if active and self.evolve_actin else None
+        sinks = [b for b in active if b.actin_sink]
+        self._sink = sum(b.Phi ** 2 for b in sinks) if sinks and self.evolve_actin else None
         src = [b for b in active if b.beta > 0]
         self._sources = [(b.beta * b.Psi, b.normal) for b in src]
         self._source_total = sum(c for c, _ in self._sources) if src else None

@@ -1,0 +1,77 @@
+"""Pictures of a reduced-model run: the cell surface with the bead in 3D (as the paper's
+Fig. 5B) and the cross-sections at the chosen stages (Fig. 5C).  Offscreen (Agg)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _profile(result, R, samples=721):
+    th = np.linspace(0.0, np.pi, samples)
+    return th, result.model.basis.evaluate(R, th)
+
+
+def _bead_circle(result):
+    g = result.model.bead
+    a = np.linspace(0.0, 2.0 * np.pi, 361)
+    return g.r0 * np.sin(a), g.d + g.r0 * np.cos(a)
+
+
+def cross_sections(result, stages, path):
+    """Fig. 5C: the meridian section x-z of the cell at each stage with the bead (green)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.2, 5.2), constrained_layout=True)
+    cmap = plt.get_cmap("viridis")
+    for i, (label, t, R) in enumerate(stages):
+        th, Rf = _profile(result, R)
+        x, z = Rf * np.sin(th), Rf * np.cos(th)
+        color = cmap(i / max(1, len(stages) - 1) * 0.85)
+        ax.plot(np.concatenate([-x[::-1], x]), np.concatenate([z[::-1], z]), color=color,
+                lw=1.8, label=f"{label}: t = {t:.3g}")
+    bx, bz = _bead_circle(result)
+    ax.fill(bx, bz, color="tab:green", alpha=0.6, lw=0, label="bead")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (scaled length)")
+    ax.set_ylabel("z (scaled length)")
+    ax.set_title("reduced model: cross-sections (cf. Fig. 5C)")
+    ax.legend(loc="lower left", fontsize=8)
+    fig.savefig(path, dpi=160)
+    plt.close(fig)
+    return path
+
+
+def surfaces(result, stages, path, view=(18.0, -60.0)):
+    """Fig. 5B: the cell surface r = R(theta) revolved about z, gridded, with the bead."""
+    plt = _pyplot()
+    fig = plt.figure(figsize=(4.0 * len(stages), 4.4), constrained_layout=True)
+    phi = np.linspace(0.0, 2.0 * np.pi, 49)
+    g = result.model.bead
+    u, v = np.meshgrid(np.linspace(0, np.pi, 25), phi)
+    lim = max(float(np.max(R)) for _, _, R in stages) * 1.05
+    for i, (label, t, R) in enumerate(stages):
+        ax = fig.add_subplot(1, len(stages), i + 1, projection="3d")
+        th, Rf = _profile(result, R, samples=121)
+        T, P = np.meshgrid(th, phi)
+        RR = np.broadcast_to(Rf, T.shape)
+        ax.plot_surface(RR * np.sin(T) * np.cos(P), RR * np.sin(T) * np.sin(P), RR * np.cos(T),
+                        color="lightsteelblue", edgecolor="midnightblue", linewidth=0.2,
+                        rstride=2, cstride=3, alpha=0.55, shade=True)
+        ax.plot_surface(g.r0 * np.sin(u) * np.cos(v), g.r0 * np.sin(u) * np.sin(v),
+                        g.d + g.r0 * np.cos(u), color="tab:green", linewidth=0, shade=True)
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_zlim(-lim, lim)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(*view)
+        ax.set_title(f"{label}\nt = {t:.3g}", fontsize=10)
+        ax.set_axis_off()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
