@@ -204,3 +204,19 @@ def test_command_writes_outputs_and_refuses_to_overwrite(tmp_path):
     with h5py.File(out / "shape.h5") as f:
         assert f["R"].shape == (len(f["t"]), 129) and f["R"][0, 0] == 5.0
     assert main(args) == 2                       # refused: already holds a run
+
+
+def test_reduced_model_matches_the_3d_model_early_on():
+    """The 3D model with the same epsilon-modified fields (eps = 0.5, coarse dx = 1): the
+    engulfed angle and the pedestal's growth agree with the reduced model at t~ = 2e-5."""
+    from phagompi.reduced.compare3d import compare
+    scene = load_reduced_scene("fig5", ["numerics.n=128"])
+    rows, theta, shapes = compare(scene, 0.5, 1.0, 1e-5, [0.0, 2e-5], log=lambda *a: None)
+    row = rows[1]
+    assert abs(row["chi_3d_deg"] - row["chi_reduced_deg"]) < 1.0
+    assert row["chi_3d_deg"] > rows[0]["chi_3d_deg"] + 0.5      # it moved (44.5 deg at t = 0)
+    near = theta <= 0.5                                         # the pedestal around the bead
+    (_, Rr0, R30), (_, Rr, R3) = shapes
+    grow_r = np.trapezoid((Rr - Rr0)[near] * np.sin(theta[near]), theta[near])
+    grow_3 = np.trapezoid((R3 - R30)[near] * np.sin(theta[near]), theta[near])
+    assert grow_r > 1e-4 and 0.7 < grow_3 / grow_r < 1.3

@@ -218,7 +218,9 @@ def build_parser():
 
     sc = sub.add_parser("scenes", help="list the built-in scenes")
     sc.set_defaults(func=cmd_scenes)
+    from .plotting import add_parser as _add_plot; _add_plot(sub)
     from .reduced.run import add_parser as _add_reduced; _add_reduced(sub)
+    from .reduced.compare3d import add_parser as _add_vs3d; _add_vs3d(sub)
     return p
 
 

@@ -50,11 +50,14 @@ def cross_sections(result, stages, path):
 def surfaces(result, stages, path, view=(18.0, -60.0)):
     """Fig. 5B: the cell surface r = R(theta) revolved about z, gridded, with the bead."""
     plt = _pyplot()
-    fig = plt.figure(figsize=(4.0 * len(stages), 4.4), constrained_layout=True)
+    fig = plt.figure(figsize=(3.2 * len(stages), 3.8))
     phi = np.linspace(0.0, 2.0 * np.pi, 49)
     g = result.model.bead
     u, v = np.meshgrid(np.linspace(0, np.pi, 25), phi)
-    lim = max(float(np.max(R)) for _, _, R in stages) * 1.05
+    prof = [_profile(result, R, samples=181) for _, _, R in stages]
+    half = max(float(np.max(Rf * np.sin(th))) for th, Rf in prof)
+    z_lo = min(float(np.min(Rf * np.cos(th))) for th, Rf in prof)
+    z_hi = max(max(float(np.max(Rf * np.cos(th))) for th, Rf in prof), g.d + g.r0)
     for i, (label, t, R) in enumerate(stages):
         ax = fig.add_subplot(1, len(stages), i + 1, projection="3d")
         th, Rf = _profile(result, R, samples=121)
@@ -65,13 +68,14 @@ def surfaces(result, stages, path, view=(18.0, -60.0)):
                         rstride=2, cstride=3, alpha=0.55, shade=True)
         ax.plot_surface(g.r0 * np.sin(u) * np.cos(v), g.r0 * np.sin(u) * np.sin(v),
                         g.d + g.r0 * np.cos(u), color="tab:green", linewidth=0, shade=True)
-        ax.set_xlim(-lim, lim)
-        ax.set_ylim(-lim, lim)
-        ax.set_zlim(-lim, lim)
-        ax.set_box_aspect((1, 1, 1))
+        ax.set_xlim(-half, half)
+        ax.set_ylim(-half, half)
+        ax.set_zlim(z_lo, z_hi)
+        ax.set_box_aspect((2 * half, 2 * half, z_hi - z_lo), zoom=1.25)
         ax.view_init(*view)
         ax.set_title(f"{label}\nt = {t:.3g}", fontsize=10)
         ax.set_axis_off()
-    fig.savefig(path, dpi=130)
+    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.9, wspace=0)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
