@@ -203,7 +203,17 @@ def test_command_writes_outputs_and_refuses_to_overwrite(tmp_path):
     import h5py
     with h5py.File(out / "shape.h5") as f:
         assert f["R"].shape == (len(f["t"]), 129) and f["R"][0, 0] == 5.0
+    again = load_reduced_scene(str(out / "reduced.toml"))      # the resolved scene loads again
+    assert again["numerics"]["n"] == 128 and again["geometry"]["r0"] == 1.0
     assert main(args) == 2                       # refused: already holds a run
+
+
+def test_explicit_output_times():
+    scene = load_reduced_scene("fig5", ["numerics.n=64", "time.output_times=[0.0, 1e-4, 3e-4]"])
+    from phagompi.reduced.run import solve_scene
+    r = solve_scene(scene)
+    # the given times, the stage 2e-4, and the state where the run left the model's range
+    assert np.allclose(r.t[:4], [0.0, 1e-4, 2e-4, 3e-4]) and r.t[-1] == r.t_stop > 3e-4
 
 
 def test_reduced_model_matches_the_3d_model_early_on():

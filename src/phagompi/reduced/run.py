@@ -32,7 +32,10 @@ def model_of(scene):
 def solve_scene(scene):
     model = model_of(scene)
     t = scene["time"]
-    times = np.arange(0.0, t["t_end"] * (1 + 1e-12), t["output_every"]) if t["t_end"] > 0 else [0.0]
+    if t["output_times"] is not None:
+        times = t["output_times"]
+    else:
+        times = np.arange(0.0, t["t_end"] * (1 + 1e-12), t["output_every"]) if t["t_end"] > 0 else [0.0]
     stage_times = [s for s in t["stages"] if s != "max"]
     n = scene["numerics"]
     return model.solve(t["t_end"], list(times) + stage_times, method=n["method"], rtol=n["rtol"],
@@ -131,6 +134,8 @@ def _to_toml(scene):
     for sec in ("geometry", "model", "numerics", "time", "limits"):
         lines.append(f"[{sec}]")
         for k, v in scene[sec].items():
+            if v is None or (sec, k) == ("geometry", "lambda_r"):   # lambda_r = r0 / R0
+                continue
             lines.append(f"{k} = {json.dumps(v) if not isinstance(v, float) else repr(v)}")
         lines.append("")
     return "\n".join(lines)

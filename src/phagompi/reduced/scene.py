@@ -43,6 +43,7 @@ SCHEMA = {
     "time": {
         "t_end": ("num", 0.01, 0.0, 1e6, "end time (slow time t~)"),
         "output_every": ("num", 1e-4, 1e-12, 1e6, "interval of the output times"),
+        "output_times": ("list", None, None, None, "explicit output times (instead of output_every)"),
         "stages": ("list", [0.0, 3e-4, "max"], None, None,
                    "times of the Fig. 5B/C stages; \"max\" = maximum engulfment"),
     },
@@ -97,8 +98,10 @@ def resolve(raw):
                 raise SceneError(f"{sec}.{k}: unknown key (allowed: {', '.join(fields)})")
         out[sec] = {}
         for k, spec in fields.items():
-            if spec[0] == "list":
+            if k == "stages":
                 out[sec][k] = _stages(f"{sec}.{k}", given.get(k, spec[1]))
+            elif k == "output_times":
+                out[sec][k] = _times(f"{sec}.{k}", given.get(k))
             else:
                 out[sec][k] = _check(f"{sec}.{k}", spec, given.get(k))
     g = out["geometry"]
@@ -121,3 +124,12 @@ def _stages(name, value):
         if not (v == "max" or (isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0)):
             raise SceneError(f"{name}: {v!r} is neither a time >= 0 nor \"max\"")
     return list(value)
+
+
+def _times(name, value):
+    if value is None:
+        return None
+    if (not isinstance(value, list) or not value or
+            any(isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 for v in value)):
+        raise SceneError(f"{name} = {value!r}: expected a non-empty list of times >= 0")
+    return sorted(float(v) for v in value)
