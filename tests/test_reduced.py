@@ -230,3 +230,19 @@ def test_reduced_model_matches_the_3d_model_early_on():
     grow_r = np.trapezoid((Rr - Rr0)[near] * np.sin(theta[near]), theta[near])
     grow_3 = np.trapezoid((R3 - R30)[near] * np.sin(theta[near]), theta[near])
     assert grow_r > 1e-4 and 0.7 < grow_3 / grow_r < 1.3
+
+
+@pytest.mark.mpi(min_size=2)
+def test_3d_comparison_is_the_same_on_several_ranks():
+    from mpi4py import MPI
+    from phagompi.reduced.compare3d import compare
+    scene = load_reduced_scene("fig5", ["numerics.n=64"])
+    quiet = lambda *a: None  # noqa: E731
+    rows_w, _, shapes_w = compare(scene, 0.5, 1.0, 1e-5, [2e-5], comm=MPI.COMM_WORLD, log=quiet)
+    if MPI.COMM_WORLD.Get_rank() == 0:
+        rows_s, _, shapes_s = compare(scene, 0.5, 1.0, 1e-5, [2e-5], comm=MPI.COMM_SELF, log=quiet)
+        assert np.max(np.abs(shapes_w[0][2] - shapes_s[0][2])) < 1e-9
+        assert abs(rows_w[0]["chi_3d_deg"] - rows_s[0]["chi_3d_deg"]) < 1e-6
+    else:
+        assert rows_w == []
+    MPI.COMM_WORLD.Barrier()
