@@ -1,19 +1,100 @@
-"""Timing helpers behind ``phagompi bench``; timings are medians over repeats, in one process."""
+"""Timing helpers behind ``phagompi bench``; timings are medians over repeats, in one process.
+
+``time_steps`` reports a step against its FFT floor: the time of exactly the transforms one
+step does (counted by instrumenting the grid for one step), run bare on the same grid in the
+same process -- FFTW or cuFFT on scratch arrays, no copies, no element-wise work -- so the
+ratio is what the rest of the step costs on top of the transforms it cannot avoid.
+"""
 
 from __future__ import annotations
 
+import gc
 import statistics
 import time
 
 import numpy
-from mpi4py import MPI
 
+from . import comm as _comm
 from .grid import Grid
+
+
+def peak_rss_mb():
+    """Peak resident memory of this process since the last :func:`reset_peak_rss`, MB."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def reset_peak_rss():
+    """Start a new peak-RSS window where Linux allows it (else the process-wide peak stays)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:  # pragma: no cover
+        return False
+
+
+def count_transforms(grid, call):
+    """(backward, forward) transforms ``call()`` performs on ``grid``."""
+    counts = [0, 0]
+    orig_b, orig_f = grid.backward, grid.forward
+
+    def backward(*a, **kw):
+        counts[0] += 1
+        return orig_b(*a, **kw)
+
+    def forward(*a, **kw):
+        counts[1] += 1
+        return orig_f(*a, **kw)
+
+    grid.backward, grid.forward = backward, forward
+    try:
+        result = call()
+    finally:
+        del grid.backward, grid.forward
+    return counts[0], counts[1], result
+
+
+def transform_floor(grid, n_backward, n_forward, repeat=5, sync=None):
+    """Median ms (max over ranks) of ``n_backward`` backward and ``n_forward`` forward
+    transforms on distinct scratch arrays of ``grid``: the bare-transform cost of a step."""
+    comm = grid.comm
+    sync = sync or (lambda: None)
+    rng = numpy.random.default_rng(grid.rank)
+    phys = grid.backend.from_host(rng.standard_normal(grid.physical.shape).astype(grid.real_dtype))
+    spec = grid.forward(phys)
+    spec_in = [grid.empty_spectral() for _ in range(n_backward)]
+    phys_out = [grid.empty() for _ in range(n_backward)]
+    phys_in = [grid.empty() for _ in range(n_forward)]
+    spec_out = [grid.empty_spectral() for _ in range(n_forward)]
+    times = []
+    for _ in range(repeat + 1):
+        for a in spec_in:
+            a[...] = spec
+        for a in phys_in:
+            a[...] = phys
+        sync()
+        comm.Barrier()
+        t0 = time.perf_counter()
+        for a, o in zip(spec_in, phys_out):
+            grid.backward(a, o, overwrite_input=True)
+        for a, o in zip(phys_in, spec_out):
+            grid.forward(a, o, overwrite_input=True)
+        sync()
+        times.append(comm.allreduce(time.perf_counter() - t0, op=_comm.MAX))
+    return 1e3 * statistics.median(times[1:])
 
 
 def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("pencil",)):
     """Median and min wall time (ms, max over ranks) of forward+backward on n^3 grids."""
-    comm = MPI.COMM_WORLD
+    comm = _comm.COMM_WORLD
     rows = []
     for n in sizes:
         for dtype in dtypes:
@@ -31,37 +112,60 @@ def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("penci
                     g.forward(u, u_hat)
                     g.backward(u_hat, out)
                     dt = time.perf_counter() - t0
-                    times.append(comm.allreduce(dt, op=MPI.MAX))
+                    times.append(comm.allreduce(dt, op=_comm.MAX))
                 rows.append(dict(n=n, dtype=dtype, decomposition=dec, ranks=comm.Get_size(),
                                  median_ms=1e3 * statistics.median(times),
                                  min_ms=1e3 * min(times)))
     return rows
 
 
-def time_steps(sizes, steps=20, scheme="paper", dtype="float64"):
-    """Median wall time (ms, max over ranks) of one model step of the sphere scene at n^3,
-    dx scaled so that the box stays 102.4 um (the paper's box)."""
-    from .build import build
+def sphere_scene(n, scheme="paper", dtype="float64", backend="numpy", decomposition="pencil"):
+    """The benchmark scene: the built-in sphere at n^3, box 102.4 um (the paper's)."""
     from .scene import load_scene
+
+    return load_scene("sphere", [f"grid.n={n}", f"grid.dx={102.4 / n}", f"time.scheme={scheme}",
+                                 f"numerics.dtype={dtype}", f"numerics.backend={backend}",
+                                 f"numerics.decomposition={decomposition}",
+                                 "numerics.reference=none"])
+
+
+def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
+               decomposition="pencil", repeat_floor=5):
+    """Per size and dtype: median ms of one model step of the sphere scene (max over ranks),
+    its FFT floor, their ratio, and the peak RSS (MB, max over ranks) of building and stepping."""
+    from .build import build
     from .timestepping import make_integrator
 
-    comm = MPI.COMM_WORLD
+    comm = _comm.COMM_WORLD
     rows = []
     for n in sizes:
-        scene = load_scene("sphere", [f"grid.n={n}", f"grid.dx={102.4 / n}", f"time.scheme={scheme}",
-                                      f"numerics.dtype={dtype}", "numerics.reference=none"])
-        problem = build(scene, comm=comm)
-        model = problem.model
-        integ = make_integrator(scheme, problem.grid, model.linear_coefficients(), 1e-3)
-        state = integ.step(problem.state, 0.0, model.nonlinear)   # warm-up
-        times = []
-        for k in range(steps):
-            comm.Barrier()
-            t0 = time.perf_counter()
-            state = integ.step(state, k * 1e-3, model.nonlinear)
-            times.append(comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
-        rows.append(dict(n=n, scheme=scheme, dtype=dtype, ranks=comm.Get_size(),
-                         median_ms=1e3 * statistics.median(times), min_ms=1e3 * min(times)))
+        for dtype in dtypes:
+            reset_peak_rss()
+            scene = sphere_scene(n, scheme, dtype, decomposition=decomposition)
+            g = scene["grid"]
+            grid = Grid(g["n"], g["dx"], comm=comm, dtype=dtype, decomposition=decomposition,
+                        threads=threads)
+            problem = build(scene, comm=comm, grid=grid)
+            model = problem.model
+            integ = make_integrator(scheme, grid, model.linear_coefficients(), 1e-3)
+            nb, nf, state = count_transforms(grid, lambda: integ.step(problem.state, 0.0,
+                                                                      model.nonlinear))
+            times = []
+            for k in range(steps):
+                comm.Barrier()
+                t0 = time.perf_counter()
+                state = integ.step(state, k * 1e-3, model.nonlinear)
+                times.append(comm.allreduce(time.perf_counter() - t0, op=_comm.MAX))
+            rss = comm.allreduce(peak_rss_mb(), op=_comm.MAX)
+            floor = transform_floor(grid, nb, nf, repeat=repeat_floor)
+            step = 1e3 * statistics.median(times)
+            layout = f"{decomposition} {'x'.join(map(str, grid._fft.subcomm_sizes()))}"
+            rows.append(dict(n=n, scheme=scheme, dtype=dtype, ranks=comm.Get_size(), threads=threads,
+                             layout=layout, step_ms=step, min_ms=1e3 * min(times), floor_ms=floor,
+                             ratio=step / floor, rss_mb=rss, backward=nb, forward=nf))
+            grid.close()
+            del problem, model, integ, state, grid
+            gc.collect()          # the next case's peak RSS must not hold this one's arrays
     return rows
 
 
@@ -77,7 +181,7 @@ def time_checkpoint(n, directory, repeat=3):
     from .simulation import Simulation
     from .timestepping import make_integrator
 
-    comm = MPI.COMM_WORLD
+    comm = _comm.COMM_WORLD
     scene = load_scene("sphere", [f"grid.n={n}", f"grid.dx={102.4 / n}", "numerics.reference=none",
                                   "model.static_relax_time=0.1"])
     problem = build(scene, comm=comm)
@@ -90,11 +194,11 @@ def time_checkpoint(n, directory, repeat=3):
         comm.Barrier()
         t0 = time.perf_counter()
         path = write_checkpoint(directory, sim, keep=1)
-        writes.append(comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
+        writes.append(comm.allreduce(time.perf_counter() - t0, op=_comm.MAX))
         comm.Barrier()
         t0 = time.perf_counter()
         load_arrays(path, problem.grid, problem.model.names, [b.name for b in problem.model.bodies])
-        reads.append(comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
+        reads.append(comm.allreduce(time.perf_counter() - t0, op=_comm.MAX))
     size = os.path.getsize(list_checkpoints(directory)[-1]) if comm.Get_rank() == 0 else 0
     return dict(n=n, ranks=comm.Get_size(), write_s=statistics.median(writes),
                 read_s=statistics.median(reads), size_mb=size / 1e6)

@@ -54,12 +54,27 @@ def cmd_bench_fft(args):
 def cmd_bench_step(args):
     from .benchmarks import time_steps
 
-    rows = time_steps(args.n, steps=args.steps, scheme=args.scheme, dtype=args.dtype)
-    _print0(f"one time step of the sphere scene (box 102.4 um), {MPI.COMM_WORLD.Get_size()} rank(s), "
-            f"median of {args.steps}")
-    _print0(f"{'n':>6} {'scheme':>8} {'dtype':>8} {'ms (median)':>12} {'ms (min)':>9}")
+    rows = time_steps(args.n, steps=args.steps, scheme=args.scheme, dtypes=args.dtype,
+                      threads=args.threads, decomposition=args.decomposition)
+    _print0(f"one {args.scheme} step of the sphere scene (box 102.4 um), median of {args.steps}; "
+            "FFT floor = the step's own transforms run bare on the same grid; RSS = peak, max "
+            "over ranks")
+    _print0(f"{'n':>5} {'ranks':>5} {'layout':>12} {'threads':>7} {'dtype':>8} {'ms/step':>9} "
+            f"{'FFT floor':>9} {'ratio':>6} {'peak RSS MB':>11} {'transforms':>10}")
     for r in rows:
-        _print0(f"{r['n']:>6} {r['scheme']:>8} {r['dtype']:>8} {r['median_ms']:12.1f} {r['min_ms']:9.1f}")
+        _print0(f"{r['n']:>5} {r['ranks']:>5} {r['layout']:>12} {r['threads']:>7} {r['dtype']:>8} "
+                f"{r['step_ms']:9.1f} {r['floor_ms']:9.1f} {r['ratio']:6.2f} {r['rss_mb']:11.0f} "
+                f"{r['backward']:>4}b+{r['forward']}f")
+    if args.csv and MPI.COMM_WORLD.Get_rank() == 0:
+        import csv
+        import os
+
+        new = not os.path.exists(args.csv)
+        with open(args.csv, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            if new:
+                w.writeheader()
+            w.writerows(rows)
     return 0
 
 
@@ -173,11 +188,15 @@ def build_parser():
     f.add_argument("--decomposition", nargs="+", default=["pencil"], choices=["pencil", "slab"])
     f.set_defaults(func=cmd_bench_fft)
 
-    st = bsub.add_parser("step", help="time one model step")
+    st = bsub.add_parser("step", help="time one model step against its FFT floor")
     st.add_argument("--n", type=int, nargs="+", default=[64])
     st.add_argument("--steps", type=int, default=10)
     st.add_argument("--scheme", default="paper", choices=["paper", "etdrk2"])
-    st.add_argument("--dtype", default="float64", choices=["float64", "float32"])
+    st.add_argument("--dtype", nargs="+", default=["float64"], choices=["float64", "float32"])
+    st.add_argument("--threads", type=int, default=1,
+                    help="FFTW and numexpr threads per rank (default 1)")
+    st.add_argument("--decomposition", default="pencil", choices=["pencil", "slab"])
+    st.add_argument("--csv", default=None, help="append the rows to this CSV file")
     st.set_defaults(func=cmd_bench_step)
 
     ck = bsub.add_parser("checkpoint", help="time a checkpoint write and read")
@@ -221,6 +240,7 @@ def build_parser():
     from .plotting import add_parser as _add_plot; _add_plot(sub)
     from .reduced.run import add_parser as _add_reduced; _add_reduced(sub)
     from .reduced.compare3d import add_parser as _add_vs3d; _add_vs3d(sub)
+    from .sweep import add_parser as _add_sweep; _add_sweep(sub)
     return p
 
 

@@ -7,7 +7,9 @@ that the operators and the physics are written as if serial:
   values, in microns), the box ``L = N * dx`` with points ``x_i = i * dx``;
 * the mpi4py-fft ``PFFT`` plan: real-to-complex, FFTW backend, pencil decomposition by default
   (``decomposition="slab"`` or an explicit processor grid allowed), ``collapse=True``, fixed
-  ``FFTW_ESTIMATE`` plans by default so that runs repeat bit for bit;
+  ``FFTW_ESTIMATE`` plans by default so that runs repeat bit for bit, ``threads`` FFTW threads
+  per rank; executed without mpi4py-fft's copies (:mod:`.fft`), so arrays made by
+  :meth:`Grid.zeros`/:meth:`Grid.empty` are the ones FFTW runs on;
 * the local real block and local spectral pencil with their global offsets, and the
   wavenumbers of the local pencil;
 * the dealiasing mode: ``"none"``, ``"2/3"`` (spectral truncation applied by every forward
@@ -22,11 +24,13 @@ and diagnostics.
 from __future__ import annotations
 
 import atexit
+import os
 import weakref
 from dataclasses import dataclass
 
 import numpy
-from mpi4py import MPI
+
+from . import comm as _comm
 
 _LIVE = weakref.WeakSet()
 
@@ -38,7 +42,8 @@ def _release_plans():
     for grid in list(_LIVE):
         grid.close()
 
-from .backend import Backend, get_backend, real_and_complex
+from .backend import Backend, get_backend, real_and_complex, set_threads
+from .fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
 
 DECOMPOSITIONS = ("pencil", "slab")
 DEALIAS_MODES = ("none", "2/3", "3/2")
@@ -93,11 +98,12 @@ class Grid:
     dealias : "none" (default), "2/3" or "3/2".
     backend : "numpy" (default) or "cupy" (one GPU, one rank).
     planner : FFTW planner effort; "FFTW_ESTIMATE" (default) gives repeatable plans.
+    threads : FFTW and numexpr threads per rank (default: $PHAGOMPI_THREADS, else 1).
     """
 
     def __init__(self, shape, dx, comm=None, dtype="float64", decomposition="pencil",
-                 dealias="none", backend="numpy", planner="FFTW_ESTIMATE"):
-        self.comm = MPI.COMM_WORLD if comm is None else comm
+                 dealias="none", backend="numpy", planner="FFTW_ESTIMATE", threads=None):
+        self.comm = _comm.COMM_WORLD if comm is None else comm
         self.shape = _three(shape, "grid.n", int)
         if min(self.shape) < 4:
             raise ValueError(f"grid.n = {shape!r}: every axis needs at least 4 points")
@@ -112,23 +118,19 @@ class Grid:
         self.dealias = dealias
         if planner not in PLANNERS:
             raise ValueError(f"numerics.fftw_planner = {planner!r}: allowed values are {PLANNERS}")
+        self.threads = int(os.environ.get("PHAGOMPI_THREADS", "1") if threads is None else threads)
+        if self.threads < 1:
+            raise ValueError(f"threads = {threads!r}: must be at least 1")
         self.backend: Backend = get_backend(backend)
         self.xp = self.backend.xp
         self.decomposition = decomposition
 
+        if self.backend.name == "cupy" and self.comm.Get_size() != 1:
+            raise ValueError("numerics.backend = 'cupy' runs on one rank; "
+                             f"this run has {self.comm.Get_size()}")
+        self._fft, self._fft_pad = self._make_engines(decomposition, planner)
         if self.backend.name == "numpy":
-            # the padded plan cannot collapse axes; both plans must share one spectral pencil
-            self._fft = _make_pfft(self.comm, self.shape, self.real_dtype, decomposition, planner,
-                                   padding=None, collapse=(dealias != "3/2"))
-            self._fft_pad = (_make_pfft(self.comm, self.shape, self.real_dtype, decomposition,
-                                        planner, padding=1.5) if dealias == "3/2" else None)
-        else:
-            if self.comm.Get_size() != 1:
-                raise ValueError("numerics.backend = 'cupy' runs on one rank; "
-                                 f"this run has {self.comm.Get_size()}")
-            self._fft = _CupyFFT(self.xp, self.shape, self.real_dtype, padding=None)
-            self._fft_pad = (_CupyFFT(self.xp, self.shape, self.real_dtype, padding=1.5)
-                             if dealias == "3/2" else None)
+            set_threads(self.threads)
 
         self.real = Layout(self.shape, self.dx, tuple(self._fft.shape(False)),
                            tuple(self._fft.local_slice(False)))
@@ -147,11 +149,30 @@ class Grid:
         self._build_wavenumbers()
         _LIVE.add(self)
 
+    def _make_engines(self, decomposition, planner):
+        """(unpadded engine, padded engine or None) for this backend and dealiasing mode."""
+        pad = self.dealias == "3/2"
+        if self.backend.name == "numpy":
+            try:
+                # the padded plan cannot collapse axes; both plans must share one spectral pencil
+                main = FFTWEngine(make_pfft(self.comm, self.shape, self.real_dtype, decomposition,
+                                            planner, padding=None, collapse=not pad,
+                                            threads=self.threads))
+                padded = (PaddedEngine(make_pfft(self.comm, self.shape, self.real_dtype,
+                                                 decomposition, planner, padding=1.5,
+                                                 threads=self.threads)) if pad else None)
+                return main, padded
+            except ImportError:
+                if self.comm.Get_size() != 1:
+                    raise
+                # one rank without mpi4py-fft (a bare GPU machine's CPU reference): numpy.fft
+        return (SerialEngine(self.xp, self.shape, self.real_dtype),
+                SerialEngine(self.xp, self.shape, self.real_dtype, padding=1.5) if pad else None)
+
     def close(self):
         """Release the transform plans' MPI resources (the grid is unusable afterwards)."""
         for fft in (self._fft, self._fft_pad):
-            if fft is not None and hasattr(fft, "destroy") and MPI.Is_initialized() \
-                    and not MPI.Is_finalized():
+            if fft is not None and hasattr(fft, "destroy") and _comm.mpi_alive():
                 fft.destroy()
         self._fft = self._fft_pad = None
         _LIVE.discard(self)
@@ -172,23 +193,32 @@ class Grid:
 
     def describe(self):
         """One line: shape, spacing, ranks, decomposition, dtype, dealiasing."""
-        procs = (self._fft.subcomm_sizes() if hasattr(self._fft, "subcomm_sizes")
-                 else _subcomm_sizes(self._fft))
+        procs = self._fft.subcomm_sizes()
         return (f"grid {self.shape[0]}x{self.shape[1]}x{self.shape[2]}, dx "
                 f"{'x'.join(f'{h:g}' for h in self.dx)} um, box "
                 f"{'x'.join(f'{L:g}' for L in self.lengths)} um, {self.size} rank(s) as "
-                f"{'x'.join(map(str, procs))}, {self.dtype_name}, {self.backend.name}, "
-                f"dealias {self.dealias}")
+                f"{'x'.join(map(str, procs))}, {self.dtype_name}, {self.backend.name} "
+                f"({self._fft.name}, {self.threads} thread(s) per rank), dealias {self.dealias}")
 
     # ------------------------------------------------------------------ arrays
     def zeros(self, layout=None):
         """A zeroed local real array on ``layout`` (default: the physical layout)."""
+        return self.empty(layout, zero=True)
+
+    def empty(self, layout=None, zero=False):
+        """A local real array on ``layout`` (default physical), uninitialised unless ``zero``;
+        laid out so that the transforms run on it without a copy."""
         layout = self.physical if layout is None else layout
-        return self.xp.zeros(layout.shape, dtype=self.real_dtype)
+        engine = self._fft_pad if (layout is self.physical and self._fft_pad is not None) else self._fft
+        return engine.empty(layout.shape, self.real_dtype, zero)
 
     def zeros_spectral(self):
         """A zeroed local spectral array."""
-        return self.xp.zeros(self.spectral_local_shape, dtype=self.complex_dtype)
+        return self._fft.empty(self.spectral_local_shape, self.complex_dtype, True)
+
+    def empty_spectral(self):
+        """An uninitialised local spectral array (for outputs written whole)."""
+        return self._fft.empty(self.spectral_local_shape, self.complex_dtype, False)
 
     def coordinates(self, layout=None):
         """Local point coordinates ``(x, y, z)`` in microns, broadcastable to the local block."""
@@ -234,33 +264,30 @@ class Grid:
         return full
 
     # ------------------------------------------------------------------ transforms
-    def forward(self, u, out=None):
+    # ``overwrite_input=True`` lets FFTW work in the input array itself (it is destroyed):
+    # for scratch arrays only; without it inputs are preserved.
+    def forward(self, u, out=None, overwrite_input=False):
         """Spectral coefficients of the physical-layout array ``u`` (2/3 mask applied)."""
-        fft = self._fft_pad if self._fft_pad is not None else self._fft
-        out = self.zeros_spectral() if out is None else out
-        fft.forward(u, out, normalize=True)
-        if self.dealias == "2/3":
-            out *= self.dealias_mask
-        return out
+        out = self.empty_spectral() if out is None else out
+        if self._fft_pad is not None:
+            return self._fft_pad.forward(u, out, overwrite_input)
+        return self._fft.forward(u, out, overwrite_input, mask=self._forward_mask)
 
-    def backward(self, u_hat, out=None):
+    def backward(self, u_hat, out=None, overwrite_input=False):
         """Physical-layout values of ``u_hat`` (on the padded grid when dealias = 3/2)."""
+        out = self.empty(self.physical) if out is None else out
         fft = self._fft_pad if self._fft_pad is not None else self._fft
-        out = self.zeros(self.physical) if out is None else out
-        fft.backward(u_hat, out)
-        return out
+        return fft.backward(u_hat, out, overwrite_input)
 
-    def forward_real(self, u, out=None):
+    def forward_real(self, u, out=None, overwrite_input=False):
         """Spectral coefficients of an array on the unpadded real layout (no mask)."""
-        out = self.zeros_spectral() if out is None else out
-        self._fft.forward(u, out, normalize=True)
-        return out
+        out = self.empty_spectral() if out is None else out
+        return self._fft.forward(u, out, overwrite_input)
 
-    def backward_real(self, u_hat, out=None):
+    def backward_real(self, u_hat, out=None, overwrite_input=False):
         """Values of ``u_hat`` on the unpadded real layout (for output and checkpoints)."""
-        out = self.zeros(self.real) if out is None else out
-        self._fft.backward(u_hat, out)
-        return out
+        out = self.empty(self.real) if out is None else out
+        return self._fft.backward(u_hat, out, overwrite_input)
 
     # ------------------------------------------------------------------ wavenumbers
     def _build_wavenumbers(self):
@@ -288,6 +315,9 @@ class Grid:
         self.k2 = self.k[0] ** 2 + self.k[1] ** 2 + self.k[2] ** 2
         mask = masks[0] & masks[1] & masks[2]
         self.dealias_mask = self.backend.from_host(mask.astype(self.real_dtype))
+        # the 2/3 rule and the 1/N of the forward transform, applied in one pass
+        self._forward_mask = (self.backend.from_host((mask * self._fft.scale).astype(self.real_dtype))
+                              if self.dealias == "2/3" else None)
         # rfft stores modes 1..N/2-1 of the last axis once for the pair (m, -m): weight 2
         w = numpy.full(self.shape[2] // 2 + 1, 2.0)
         w[0] = 1.0
@@ -300,7 +330,7 @@ class Grid:
     def sum(self, a):
         """Global sum of a local array (float64 accumulation)."""
         local = float(self.xp.sum(a, dtype=numpy.float64))
-        return self.comm.allreduce(local, op=MPI.SUM)
+        return self.comm.allreduce(local, op=_comm.SUM)
 
     def integral(self, a, layout=None):
         """Global integral of a physical-layout array, micron^3 times its unit."""
@@ -313,14 +343,14 @@ class Grid:
         return self.sum(a) / n
 
     def min(self, a):
-        return self.comm.allreduce(float(self.xp.min(a)), op=MPI.MIN)
+        return self.comm.allreduce(float(self.xp.min(a)), op=_comm.MIN)
 
     def max(self, a):
-        return self.comm.allreduce(float(self.xp.max(a)), op=MPI.MAX)
+        return self.comm.allreduce(float(self.xp.max(a)), op=_comm.MAX)
 
     def norm_inf(self, a):
         """max |a| over the whole box."""
-        return self.comm.allreduce(float(self.xp.max(self.xp.abs(a))), op=MPI.MAX)
+        return self.comm.allreduce(float(self.xp.max(self.xp.abs(a))), op=_comm.MAX)
 
     def norm2(self, a, layout=None):
         """L2 norm sqrt(Int a^2 dV) over the box."""
@@ -331,74 +361,9 @@ class Grid:
         xp = self.xp
         local = float(xp.sum(self._hermitian_weight * (u_hat.real ** 2 + u_hat.imag ** 2),
                              dtype=numpy.float64))
-        return self.comm.allreduce(local, op=MPI.SUM)
+        return self.comm.allreduce(local, op=_comm.SUM)
 
     def all_finite(self, a):
         """True on every rank when ``a`` is finite on every rank."""
         ok = bool(self.xp.all(self.xp.isfinite(a)))
-        return self.comm.allreduce(ok, op=MPI.LAND)
-
-
-def _make_pfft(comm, shape, real_dtype, decomposition, planner, padding, collapse=False):
-    from mpi4py_fft import PFFT  # noqa: PLC0415 (heavy import, numpy backend only)
-
-    kw = dict(axes=(0, 1, 2), dtype=real_dtype, collapse=collapse, backend="fftw",
-              planner_effort=planner)
-    if padding is not None:
-        kw["padding"] = [padding] * 3
-    if decomposition == "pencil":
-        pass
-    elif decomposition == "slab":
-        kw["grid"] = (-1,)
-    elif isinstance(decomposition, (tuple, list)) and len(decomposition) == 2:
-        p0, p1 = (int(v) for v in decomposition)
-        if p0 * p1 != comm.Get_size():
-            raise ValueError(f"numerics.decomposition = {tuple(decomposition)}: the product must "
-                             f"equal the number of ranks ({comm.Get_size()})")
-        kw["grid"] = (p0, p1)
-    else:
-        raise ValueError(f"numerics.decomposition = {decomposition!r}: allowed values are "
-                         "'pencil', 'slab' or two processor counts [p0, p1]")
-    nproc = comm.Get_size()
-    if nproc > shape[0] or (decomposition == "pencil" and nproc > shape[0] * shape[1]):
-        raise ValueError(f"grid.n = {shape}: too few points for {nproc} ranks")
-    return PFFT(comm, shape, **kw)
-
-
-def _subcomm_sizes(fft):
-    sub = getattr(fft, "subcomm", None)
-    if sub is None:
-        return (1, 1, 1)
-    return tuple(c.Get_size() for c in sub)
-
-
-class _CupyFFT:
-    """Single-GPU stand-in for PFFT with the same small interface (one rank, no padding yet)."""
-
-    def __init__(self, xp, shape, real_dtype, padding=None):
-        if padding is not None:
-            raise ValueError("numerics.dealias = '3/2' is not yet available on the cupy backend")
-        self.xp = xp
-        self._shape = tuple(shape)
-        self._n = float(numpy.prod(shape))
-        self._spec = (shape[0], shape[1], shape[2] // 2 + 1)
-
-    def shape(self, forward_output=True):
-        return self._spec if forward_output else self._shape
-
-    def global_shape(self, forward_output=False):
-        return self.shape(forward_output)
-
-    def local_slice(self, forward_output=True):
-        return tuple(slice(0, n) for n in self.shape(forward_output))
-
-    def subcomm_sizes(self):
-        return (1, 1, 1)
-
-    def forward(self, u, out, normalize=True):
-        out[...] = self.xp.fft.rfftn(u) / self._n
-        return out
-
-    def backward(self, u_hat, out):
-        out[...] = self.xp.fft.irfftn(u_hat * self._n, s=self._shape, axes=(0, 1, 2))
-        return out
+        return self.comm.allreduce(ok, op=_comm.LAND)

@@ -17,12 +17,20 @@ vectors of round-off noise far from the body.
 The linear parts (diffusion, and -p/tau) are handed to the time integrator as constant
 coefficients; :meth:`PhagocytosisModel.nonlinear` returns the spectral coefficients of every
 other term.  The model knows nothing of the integrator.
+
+Cost of one right-hand side (one particle with actin, the common case): 7 backward transforms
+(rho, grad rho, p) and 4 forward ones, 4 spectral passes to feed them (a copy of rho_hat and
+of each p_hat, because FFTW's complex-to-real transform destroys its input, and i k rho_hat
+per gradient component), and 5 fused element-wise passes (the rho terms, beta Psi n.grad rho,
+and one per actin component), each written into a scratch array that its forward transform may
+then destroy.  The work arrays are allocated once per model.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .expressions import fused_sum
 from .static_fields import interface_width
 
 
@@ -154,6 +162,17 @@ class PhagocytosisModel:
             v["X"] = self._excluded
         return v
 
+    def rho_expression(self):
+        """The fused expression of every active rho term (what :meth:`nonlinear` evaluates)."""
+        names = ["double_well"]
+        if self.evolve_actin and self.params.alpha > 0:
+            names.append("actin_ratcheting")
+        if self._adhesion is not None:
+            names.append("adhesion")
+        if self._excluded is not None:
+            names.append("excluded_volume")
+        return fused_sum(tuple(self.TERMS[n] for n in names))
+
     def _term(self, name, **fields):
         return self.grid.backend.evaluate(self.TERMS[name], self._vars(**fields))
 
@@ -201,63 +220,87 @@ class PhagocytosisModel:
         """The three components of -sum_b beta_b Psi_b P_b(grad rho) - (sum_b Phi_b^2) p.
 
         P_b(g) = g - n_b (n_b . g): with s_b = beta_b Psi_b (n_b . g), component i is
-        -B g_i + sum_b s_b n_b,i - S p_i, B = sum_b beta_b Psi_b, S = sum_b Phi_b^2
+        sum_b s_b n_b,i - B g_i - S p_i, B = sum_b beta_b Psi_b, S = sum_b Phi_b^2
         (-p/tau is in the linear part).  One fused pass per body and per component.
         """
+        variables, exprs = self._actin_expressions(grad_rho, p, [None] * len(self._sources))
+        be = self.grid.backend
+        return [be.evaluate(e, variables) if e else self.grid.zeros() for e in exprs]
+
+    def _actin_expressions(self, grad_rho, p, s_out):
+        """(variables, the three component expressions or None where a component vanishes);
+        computes each s_b into ``s_out[b]`` (a new array where that is None)."""
         be = self.grid.backend
         v = {"gx": grad_rho[0], "gy": grad_rho[1], "gz": grad_rho[2]}
-        terms = [[] for _ in range(3)]
+        added = [[] for _ in range(3)]
+        subtracted = [[] for _ in range(3)]
+        for b, (coef, n) in enumerate(self._sources):
+            v[f"s{b}"] = be.evaluate("c * (nx * gx + ny * gy + nz * gz)",
+                                     {"c": coef, "nx": n[0], "ny": n[1], "nz": n[2], **v},
+                                     out=s_out[b])
+            for i in range(3):
+                v[f"n{b}{i}"] = n[i]
+                added[i].append(f"s{b} * n{b}{i}")
         if self._source_total is not None:
             v["B"] = self._source_total
             for i, gname in enumerate(("gx", "gy", "gz")):
-                terms[i].append(f"-B * {gname}")
-            for b, (coef, n) in enumerate(self._sources):
-                v[f"s{b}"] = be.evaluate("c * (nx * gx + ny * gy + nz * gz)",
-                                         {"c": coef, "nx": n[0], "ny": n[1], "nz": n[2], **v})
-                for i in range(3):
-                    v[f"n{b}{i}"] = n[i]
-                    terms[i].append(f"s{b} * n{b}{i}")
+                subtracted[i].append(f"B * {gname}")
         if self._sink is not None:
             v["S"] = self._sink
             for i, pname in enumerate(("px", "py", "pz")):
                 v[pname] = p[i]
-                terms[i].append(f"-S * {pname}")
-        out = []
+                subtracted[i].append(f"S * {pname}")
+        exprs = []
         for i in range(3):
-            out.append(be.evaluate(" + ".join(terms[i]), v) if terms[i] else self.grid.zeros())
-        return out
+            if not added[i] and not subtracted[i]:
+                exprs.append(None)
+                continue
+            text = " + ".join(added[i]) if added[i] else f"-{subtracted[i].pop(0)}"
+            exprs.append(text + "".join(f" - {t}" for t in subtracted[i]))
+        return v, exprs
 
     # ---------------------------------------------------------------- right-hand side
     def fields(self, state, buffers=None):
         """Physical rho, grad rho and p (p is None without actin) of a spectral state."""
         g = self.grid
         if buffers is None:
-            buffers = [g.zeros() for _ in range(4 + 3 * self.evolve_actin)]
+            buffers = [g.empty() for _ in range(4 + 3 * self.evolve_actin)]
         rho = g.backward(state[0], buffers[0])
         grad_rho = self.ops.gradient(state[0], out=tuple(buffers[1:4]))
         p = ([g.backward(s, b) for s, b in zip(state[1:4], buffers[4:7])]
              if self.evolve_actin else None)
         return rho, grad_rho, p
 
+    def _work(self):
+        """The physical work arrays: rho, grad rho, p, a scratch one, one per extra source."""
+        need = 5 + 3 * self.evolve_actin + max(0, len(self._sources) - 1)
+        work = getattr(self, "_buffers", None)
+        if work is None or len(work) < need:
+            work = self._buffers = [self.grid.empty() for _ in range(need)]
+        return work
+
     def nonlinear(self, state, t):
-        """Spectral coefficients of every non-linear-constant term of eqs. (1)-(2)."""
+        """Spectral coefficients of every non-linear-constant term of eqs. (1)-(2).
+
+        Returns new arrays; the physical work arrays are reused from call to call."""
         g = self.grid
-        if getattr(self, "_buffers", None) is None:
-            self._buffers = [g.zeros() for _ in range(5 + 3 * self.evolve_actin)]
-        rho, grad_rho, p = self.fields(state, self._buffers)
+        work = self._work()
+        rho, grad_rho, p = self.fields(state, work)
+        scratch = work[4 + 3 * self.evolve_actin]
         delta = self.volume_constraint(rho)
-        names = ["double_well"]
-        if self.evolve_actin and self.params.alpha > 0:
-            names.append("actin_ratcheting")
-        if self._adhesion is not None:
-            names.append("adhesion")
-        if self._excluded is not None:
-            names.append("excluded_volume")
-        expr = " + ".join(f"({self.TERMS[n]})" for n in names)
-        n_rho = g.backend.evaluate(expr, self._vars(rho, grad_rho, p, delta), out=self._buffers[-1])
+        out = [g.empty_spectral() for _ in state]
+        g.backend.evaluate(self.rho_expression(), self._vars(rho, grad_rho, p, delta), out=scratch)
         if self.params.surface_tension_correction:
-            n_rho += self.surface_tension_correction(state[0], grad_rho)
-        out = [g.forward(n_rho)]
+            scratch += self.surface_tension_correction(state[0], grad_rho)
+        g.forward(scratch, out[0], overwrite_input=True)
         if self.evolve_actin:
-            out += [g.forward(c) for c in self.actin_source_and_sink(grad_rho, p)]
+            # rho is not needed any more: its array takes the first s_b
+            s_out = [rho] + work[5 + 3 * self.evolve_actin:]
+            variables, exprs = self._actin_expressions(grad_rho, p, s_out[:len(self._sources)])
+            for i, expr in enumerate(exprs):
+                if expr is None:
+                    out[1 + i][...] = 0
+                    continue
+                g.backend.evaluate(expr, variables, out=scratch)
+                g.forward(scratch, out[1 + i], overwrite_input=True)
         return out

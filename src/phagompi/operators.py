@@ -51,12 +51,22 @@ class Operators:
 
     # ---------------------------------------------------------------- with the physical grid
     def gradient(self, u_hat, out=None):
-        """grad u on the physical layout: three real arrays (allocated unless ``out`` given)."""
+        """grad u on the physical layout: three real arrays (allocated unless ``out`` given).
+
+        Each i k_j u_hat is formed in one reused spectral scratch array, which the backward
+        transform then consumes (no copy)."""
         g = self.grid
-        out = tuple(g.zeros() for _ in range(3)) if out is None else out
+        out = tuple(g.empty() for _ in range(3)) if out is None else out
+        scratch = self._spectral_scratch()
         for o, ik in zip(out, self._ik):
-            g.backward(ik * u_hat, o)
+            self.xp.multiply(ik, u_hat, out=scratch)
+            g.backward(scratch, o, overwrite_input=True)
         return out
+
+    def _spectral_scratch(self):
+        if getattr(self, "_scratch", None) is None:
+            self._scratch = self.grid.empty_spectral()
+        return self._scratch
 
     def divergence(self, v):
         """Spectral div v of a vector given by three physical-layout arrays."""

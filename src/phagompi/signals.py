@@ -3,6 +3,9 @@
 The handler only records the signal; the time loop agrees on it collectively after the next
 step (:meth:`phagompi.simulation.Simulation._control`), writes a checkpoint and stops with
 exit status 4, so that no rank leaves the loop alone.
+
+Flags nest (a sweep's flag around each run's): a flag installed over another takes over a
+signal the outer one had already seen, and hands its own back to it on restore.
 """
 
 from __future__ import annotations
@@ -20,6 +23,9 @@ class SignalFlag:
     def install(self):
         for s in CAUGHT:
             self._previous[s] = signal.signal(s, self._handler)
+            outer = getattr(self._previous[s], "__self__", None)
+            if isinstance(outer, SignalFlag) and outer._seen and not self._seen:
+                self._seen = outer._seen
         return self
 
     def _handler(self, signum, frame):
@@ -38,4 +44,7 @@ class SignalFlag:
     def restore(self):
         for s, h in self._previous.items():
             signal.signal(s, h)
+            outer = getattr(h, "__self__", None)
+            if isinstance(outer, SignalFlag) and self._seen and not outer._seen:
+                outer._seen = self._seen
         self._previous.clear()

@@ -56,11 +56,12 @@ class PaperScheme(Integrator):
     """u <- exp(L dt) (u + dt N(u)): explicit Euler + exact diffusion (Lie splitting)."""
 
     name = "paper"
+    UPDATE = "E * (u + dt * nu)"
 
     def step(self, state, t, nonlinear):
         n = nonlinear(state, t)
         ev = self.grid.backend.evaluate
-        return [ev("E * (u + dt * nu)", {"E": self.factors(i)[0], "u": u, "dt": self.dt, "nu": nu}, out=nu)
+        return [ev(self.UPDATE, {"E": self.factors(i)[0], "u": u, "dt": self.dt, "nu": nu}, out=nu)
                 for i, (u, nu) in enumerate(zip(state, n))]
 
 
@@ -70,6 +71,8 @@ class ETDRK2(Integrator):
     name = "etdrk2"
     order = 2
     stages = 2
+    STAGE = "e * u + dt * phi1 * nu"
+    CORRECT = "ai + dt * phi2 * (n1i - n0i)"
 
     def _make(self, z):
         phi1, phi2 = _phi_functions(self.xp, z)
@@ -81,10 +84,10 @@ class ETDRK2(Integrator):
         a = []
         for i, (u, nu) in enumerate(zip(state, n0)):
             e, phi1, _ = self.factors(i)
-            a.append(ev("e * u + dt * phi1 * nu", {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}))
+            a.append(ev(self.STAGE, {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}))
         n1 = nonlinear(a, t + dt)
-        return [ev("ai + dt * phi2 * (n1i - n0i)", {"ai": ai, "dt": dt, "phi2": self.factors(i)[2],
-                                                     "n1i": n1i, "n0i": n0i}, out=n1i)
+        return [ev(self.CORRECT, {"ai": ai, "dt": dt, "phi2": self.factors(i)[2],
+                                  "n1i": n1i, "n0i": n0i}, out=n1i)
                 for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
 
 

@@ -1,0 +1,219 @@
+"""The real-to-complex transforms behind :class:`~phagompi.grid.Grid`.
+
+Three engines with one small interface (``shape``, ``global_shape``, ``local_slice``,
+``forward(u, out, overwrite_input)``, ``backward(u_hat, out, overwrite_input)``, ``empty``):
+
+* :class:`FFTWEngine` -- an mpi4py-fft ``PFFT`` plan (FFTW, any number of ranks) executed
+  straight on the caller's arrays.  mpi4py-fft's own call copies every input into the plan's
+  array and every output out of it, and scales the output of every stage: at 128^3 that was a
+  third of the transform time.  Here FFTW runs on the caller's arrays whenever they have the
+  planned shape, are contiguous and sit at the planned address modulo 64 (FFTW's new-array
+  rule; :meth:`FFTWEngine.empty` allocates such arrays), and the forward output is scaled once,
+  by 1/N.  FFTW's complex-to-real transform destroys its input, and the real-to-complex one may:
+  an input is copied into the plan's own array first unless the caller passes
+  ``overwrite_input=True`` (a scratch array it no longer needs).
+* :class:`PaddedEngine` -- the 3/2-padded plan through mpi4py-fft's own (copying) calls.
+* :class:`SerialEngine` -- one rank, ``numpy.fft`` or ``cupy.fft`` (cuFFT; CuPy caches the
+  plans per shape and type): the single-GPU path, and the CPU path where mpi4py-fft is missing.
+
+Every forward transform is normalised so that ``u_hat[0,0,0]`` is the mean of ``u``; backward
+transforms are not scaled.
+"""
+
+from __future__ import annotations
+
+import numpy
+
+ALIGN = 64   # bytes: at least every SIMD alignment FFTW checks
+
+
+def make_pfft(comm, shape, real_dtype, decomposition, planner, padding, collapse=False, threads=1):
+    """An mpi4py-fft PFFT plan with the grid's conventions (see Grid)."""
+    from mpi4py_fft import PFFT  # noqa: PLC0415 (heavy import, CPU path only)
+
+    kw = dict(axes=(0, 1, 2), dtype=real_dtype, collapse=collapse, backend="fftw",
+              planner_effort=planner, threads=int(threads))
+    if padding is not None:
+        kw["padding"] = [padding] * 3
+    if decomposition == "pencil":
+        pass
+    elif decomposition == "slab":
+        kw["grid"] = (-1,)
+    elif isinstance(decomposition, (tuple, list)) and len(decomposition) == 2:
+        p0, p1 = (int(v) for v in decomposition)
+        if p0 * p1 != comm.Get_size():
+            raise ValueError(f"numerics.decomposition = {tuple(decomposition)}: the product must "
+                             f"equal the number of ranks ({comm.Get_size()})")
+        kw["grid"] = (p0, p1)
+    else:
+        raise ValueError(f"numerics.decomposition = {decomposition!r}: allowed values are "
+                         "'pencil', 'slab' or two processor counts [p0, p1]")
+    nproc = comm.Get_size()
+    if nproc > shape[0] or (decomposition == "pencil" and nproc > shape[0] * shape[1]):
+        raise ValueError(f"grid.n = {shape}: too few points for {nproc} ranks")
+    return PFFT(comm, shape, **kw)
+
+
+def aligned_like(ref, zero=True):
+    """A new array of ``ref``'s shape and dtype at ``ref``'s address modulo :data:`ALIGN`."""
+    nbytes = ref.nbytes
+    raw = (numpy.zeros if zero else numpy.empty)(nbytes + ALIGN, dtype=numpy.uint8)
+    shift = (ref.ctypes.data - raw.ctypes.data) % ALIGN
+    return raw[shift:shift + nbytes].view(ref.dtype).reshape(ref.shape)
+
+
+def _fits(a, ref):
+    """Can FFTW run the plan made for ``ref`` on ``a`` (new-array execute)?"""
+    return (isinstance(a, numpy.ndarray) and a.shape == ref.shape and a.dtype == ref.dtype
+            and a.flags.c_contiguous and (a.ctypes.data - ref.ctypes.data) % ALIGN == 0)
+
+
+class _PFFTShapes:
+    """Shapes and slices of a PFFT plan (the interface the grid reads)."""
+
+    def shape(self, forward_output=True):
+        return self.pfft.shape(forward_output)
+
+    def global_shape(self, forward_output=False):
+        return self.pfft.global_shape(forward_output)
+
+    def local_slice(self, forward_output=True):
+        return self.pfft.local_slice(forward_output)
+
+    def subcomm_sizes(self):
+        sub = getattr(self.pfft, "subcomm", None)
+        return (1, 1, 1) if sub is None else tuple(c.Get_size() for c in sub)
+
+    def destroy(self):
+        self.pfft.destroy()
+
+
+class FFTWEngine(_PFFTShapes):
+    """An unpadded PFFT plan run without mpi4py-fft's copies (module docstring)."""
+
+    name = "fftw"
+
+    def __init__(self, pfft):
+        self.pfft = pfft
+        self.stages = list(pfft.xfftn)          # serial FFTs, first (real input) to last
+        self.transfers = list(pfft.transfer)    # the all-to-all between stages
+        self.real_ref = self.stages[0].fwd.input_array
+        self.spec_ref = self.stages[-1].fwd.output_array
+        self.scale = 1.0 / float(numpy.prod(pfft.global_shape(False)))
+
+    def empty(self, shape, dtype, zero=True):
+        """A new array that FFTW can run on directly when it has a planned shape."""
+        for ref in (self.real_ref, self.spec_ref):
+            if tuple(shape) == ref.shape and numpy.dtype(dtype) == ref.dtype:
+                return aligned_like(ref, zero)
+        return (numpy.zeros if zero else numpy.empty)(shape, dtype=dtype)
+
+    def forward(self, u, out, overwrite_input=False, mask=None):
+        """out = (mask *) FFT(u) / N; ``u`` is destroyed only when ``overwrite_input``."""
+        first, last = self.stages[0], self.stages[-1]
+        src = u if overwrite_input and _fits(u, self.real_ref) else None
+        if src is None:
+            numpy.copyto(self.real_ref, u)
+            src = self.real_ref
+        direct = _fits(out, self.spec_ref)
+        dst = out if direct else self.spec_ref
+        if len(self.stages) == 1:
+            first.fwd(src, dst, implicit=True)
+        else:
+            first.fwd(src, first.fwd.output_array, implicit=True)
+            for i, transfer in enumerate(self.transfers):
+                stage = self.stages[i + 1]
+                transfer.forward(self.stages[i].fwd.output_array, stage.fwd.input_array)
+                target = dst if stage is last else stage.fwd.output_array
+                stage.fwd(stage.fwd.input_array, target, implicit=True)
+        factor = self.scale if mask is None else mask
+        if direct:
+            out *= factor
+        else:
+            numpy.multiply(dst, factor, out=out)
+        return out
+
+    def backward(self, u_hat, out, overwrite_input=False):
+        """out = inverse FFT(u_hat), unscaled; ``u_hat`` is destroyed only when ``overwrite_input``."""
+        first, last = self.stages[0], self.stages[-1]
+        src = u_hat if overwrite_input and _fits(u_hat, self.spec_ref) else None
+        if src is None:
+            numpy.copyto(self.spec_ref, u_hat)
+            src = self.spec_ref
+        direct = _fits(out, self.real_ref)
+        dst = out if direct else self.real_ref
+        if len(self.stages) == 1:
+            first.bck(src, dst, implicit=True)
+        else:
+            last.bck(src, last.bck.output_array, implicit=True)
+            for i in reversed(range(len(self.transfers))):
+                stage = self.stages[i]
+                self.transfers[i].backward(self.stages[i + 1].bck.output_array,
+                                           stage.bck.input_array)
+                target = dst if stage is first else stage.bck.output_array
+                stage.bck(stage.bck.input_array, target, implicit=True)
+        if not direct:
+            numpy.copyto(out, dst)
+        return out
+
+
+class PaddedEngine(_PFFTShapes):
+    """A 3/2-padded PFFT plan through mpi4py-fft's own calls (they truncate and pad)."""
+
+    name = "fftw-padded"
+
+    def __init__(self, pfft):
+        self.pfft = pfft
+
+    def empty(self, shape, dtype, zero=True):
+        return (numpy.zeros if zero else numpy.empty)(shape, dtype=dtype)
+
+    def forward(self, u, out, overwrite_input=False, mask=None):
+        if mask is not None:
+            raise ValueError("the 3/2-padded transform takes no 2/3 mask")
+        self.pfft.forward(u, out, normalize=True)
+        return out
+
+    def backward(self, u_hat, out, overwrite_input=False):
+        self.pfft.backward(u_hat, out)
+        return out
+
+
+class SerialEngine:
+    """One rank: ``xp.fft`` (numpy or cupy) on whole arrays; no 3/2 padding."""
+
+    def __init__(self, xp, shape, real_dtype, padding=None):
+        if padding is not None:
+            raise ValueError(f"numerics.dealias = '3/2' needs mpi4py-fft; not available with "
+                             f"{xp.__name__}.fft")
+        self.xp = xp
+        self.name = f"{xp.__name__}.fft"
+        self._shape = tuple(shape)
+        self._spec = (shape[0], shape[1], shape[2] // 2 + 1)
+        self.scale = 1.0 / float(numpy.prod(shape))
+
+    def shape(self, forward_output=True):
+        return self._spec if forward_output else self._shape
+
+    def global_shape(self, forward_output=False):
+        return self.shape(forward_output)
+
+    def local_slice(self, forward_output=True):
+        return tuple(slice(0, n) for n in self.shape(forward_output))
+
+    def subcomm_sizes(self):
+        return (1, 1, 1)
+
+    def empty(self, shape, dtype, zero=True):
+        return (self.xp.zeros if zero else self.xp.empty)(shape, dtype=dtype)
+
+    def forward(self, u, out, overwrite_input=False, mask=None):
+        u_hat = self.xp.fft.rfftn(u, axes=(0, 1, 2))
+        factor = self.scale if mask is None else mask
+        self.xp.multiply(u_hat, factor, out=out)        # scale and copy in one pass
+        return out
+
+    def backward(self, u_hat, out, overwrite_input=False):
+        u = self.xp.fft.irfftn(u_hat, s=self._shape, axes=(0, 1, 2), norm="forward")
+        out[...] = u
+        return out
