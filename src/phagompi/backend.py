@@ -19,7 +19,7 @@ from types import ModuleType
 
 import numpy
 
-from . import expressions
+from . import expressions, jit
 
 try:  # fused element-wise evaluation on the CPU
     import numexpr as _numexpr
@@ -60,6 +60,10 @@ class Backend:
             kernel, names = self.kernel(expr, variables, out)
             args = [variables[n] for n in names]
             return kernel(*args) if out is None else kernel(*args, out)
+        if self.name == "numpy":
+            result = jit.evaluate(expr, variables, out)
+            if result is not None:
+                return result
         if self.name == "numpy" and _numexpr is not None:
             return _numexpr.evaluate(expr, local_dict=variables, out=out, casting="same_kind")
         result = eval(expr, {"__builtins__": {}}, dict(variables))  # noqa: S307 (our own terms)

@@ -200,3 +200,59 @@ def fused_sum(terms):
             text += f" - ({ast.unparse(stripped)})"
     parse(text)
     return text
+
+
+#: numexpr function -> Python (numba-compilable) function
+PY_FUNCTIONS = {"sqrt": "math.sqrt", "exp": "math.exp", "expm1": "math.expm1", "log": "math.log",
+                "log1p": "math.log1p", "sin": "math.sin", "cos": "math.cos", "tan": "math.tan",
+                "tanh": "math.tanh", "arctan": "math.atan", "abs": "abs"}
+
+
+def to_python(expr, arrays):
+    """The scalar Python expression of ``expr`` at element ``i`` (for a compiled loop): a name
+    in ``arrays`` becomes ``a_<name>[i]``, any other ``s_<name>``.  Integer powers become
+    products in numexpr's order, so the loop computes the same operations as numexpr."""
+
+    def py(node):
+        if isinstance(node, ast.Constant):
+            return repr(float(node.value))
+        if isinstance(node, ast.Name):
+            return f"a_{node.id}[i]" if node.id in arrays else f"s_{node.id}"
+        if isinstance(node, ast.UnaryOp):
+            inner = py(node.operand)
+            if isinstance(node.op, ast.USub):
+                return f"(-{inner})"
+            if isinstance(node.op, ast.Invert):
+                return f"(not {inner})"
+            return inner
+        if isinstance(node, ast.BinOp):
+            if isinstance(node.op, ast.Pow):
+                e = node.right
+                if isinstance(e, ast.UnaryOp) and isinstance(e.op, ast.USub) \
+                        and isinstance(e.operand, ast.Constant):
+                    value = -e.operand.value
+                elif isinstance(e, ast.Constant):
+                    value = e.value
+                else:
+                    value = None
+                if value is not None and float(value).is_integer() \
+                        and abs(value) <= MAX_INTEGER_POWER:
+                    return _power(py(node.left), int(value), "double").replace("1.0 /", "1.0 /")
+                if value == 0.5:
+                    return f"math.sqrt({py(node.left)})"
+                return f"({py(node.left)} ** {py(node.right)})"
+            if isinstance(node.op, ast.BitAnd):
+                return f"({py(node.left)} and {py(node.right)})"
+            if isinstance(node.op, ast.BitOr):
+                return f"({py(node.left)} or {py(node.right)})"
+            return f"({py(node.left)} {_BINARY[type(node.op)]} {py(node.right)})"
+        if isinstance(node, ast.Compare):
+            return f"({py(node.left)} {_COMPARE[type(node.ops[0])]} {py(node.comparators[0])})"
+        if isinstance(node, ast.Call):
+            args = [py(a) for a in node.args]
+            if node.func.id == "where":
+                return f"({args[1]} if {args[0]} else {args[2]})"
+            return f"{PY_FUNCTIONS[node.func.id]}({args[0]})"
+        raise ExpressionError(f"{expr!r}: cannot translate {type(node).__name__}")  # pragma: no cover
+
+    return py(parse(expr))

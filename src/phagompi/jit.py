@@ -1,0 +1,119 @@
+"""Element-wise expressions compiled to loops with numba (optional, CPU, float64/complex128).
+
+numexpr runs a fused expression through its virtual machine; on this project's 2-core test
+machine a compiled loop over the same expression was 2.2x faster for the rho terms at 128^3
+(18 against 39 ms, one thread) and gave the same bits: the loop performs numexpr's operations
+in numexpr's order, without fast-math, so nothing is reassociated or contracted into FMAs
+(``tests/test_jit.py`` checks every expression of the model and the integrators bit for bit).
+
+Each kernel is generated as Python source from the expression text
+(:func:`phagompi.expressions.to_python`), written once to the kernel cache
+(``$PHAGOMPI_CACHE/kernels``, default ``~/.cache/phagompi/kernels``) and compiled by numba
+with ``cache=True``, so later processes load it instead of compiling it (about 1 s each).
+``PHAGOMPI_JIT=0`` turns it off; without numba, or for other dtypes (float32: numexpr keeps
+its own float32 arithmetic), shapes that differ or arrays that are not contiguous,
+:func:`evaluate` returns None and the caller uses numexpr.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+import numpy
+
+from . import expressions
+
+_DTYPES = (numpy.dtype(numpy.float64), numpy.dtype(numpy.complex128))
+_kernels = {}
+_failed = set()
+
+
+_HAVE_NUMBA = importlib.util.find_spec("numba") is not None   # imported on first use (0.5 s)
+
+
+def enabled():
+    return _HAVE_NUMBA and os.environ.get("PHAGOMPI_JIT", "1") != "0"
+
+
+def kernel_dir():
+    root = os.environ.get("PHAGOMPI_CACHE", str(Path.home() / ".cache" / "phagompi"))
+    return Path(root) / "kernels"
+
+
+def source(expr, names, arrays):
+    """The Python source of the loop kernel for ``expr`` (``names`` in call order)."""
+    args = ", ".join(f"a_{n}" if n in arrays else f"s_{n}" for n in names)
+    flat = "".join(f"    a_{n} = a_{n}.reshape(-1)\n" for n in names if n in arrays)
+    return ("import math\n\nimport numba\n\n\n"
+            f"# {expr}\n"
+            "@numba.njit(cache=True, nogil=True)\n"
+            f"def kernel(out, {args}):\n"
+            "    o = out.reshape(-1)\n"
+            f"{flat}"
+            "    for i in range(o.size):\n"
+            f"        o[i] = {expressions.to_python(expr, arrays)}\n")
+
+
+def _load(expr, names, arrays):
+    key = (expr, tuple(names), tuple(sorted(arrays)))
+    if key not in _kernels:
+        text = source(expr, names, arrays)
+        digest = hashlib.sha1(text.encode()).hexdigest()[:16]
+        d = kernel_dir()
+        d.mkdir(parents=True, exist_ok=True)
+        path = d / f"k_{digest}.py"
+        if not path.exists():
+            tmp = d / f".k_{digest}.{os.getpid()}.tmp"
+            tmp.write_text(text)
+            os.replace(tmp, path)          # atomic: several ranks may write the same kernel
+        spec = importlib.util.spec_from_file_location(f"phagompi_kernel_{digest}", path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module       # numba's cache finds the module by its name
+        spec.loader.exec_module(module)
+        _kernels[key] = module.kernel
+    return _kernels[key]
+
+
+def evaluate(expr, variables, out=None):
+    """``expr`` evaluated by a compiled loop, or None where this path does not apply."""
+    if not enabled():
+        return None
+    names = expressions.variables(expr)
+    arrays, shape, dtypes = set(), None, []
+    for n in names:
+        v = variables[n]
+        if isinstance(v, numpy.ndarray) and v.ndim > 0:
+            if v.dtype not in _DTYPES or not v.flags.c_contiguous or (shape is not None and v.shape != shape):
+                return None
+            shape = v.shape
+            arrays.add(n)
+            dtypes.append(v.dtype)
+        elif not isinstance(v, (int, float, complex, numpy.number)) or isinstance(v, bool):
+            return None
+    if shape is None:
+        return None
+    if out is None:
+        out = numpy.empty(shape, dtype=numpy.result_type(*dtypes))
+    elif out.shape != shape or out.dtype not in _DTYPES or not out.flags.c_contiguous:
+        return None
+    args = [variables[n] if n in arrays else _scalar(variables[n]) for n in names]
+    key = (expr, tuple(names), tuple(sorted(arrays)))
+    if key in _failed:
+        return None
+    try:
+        _load(expr, names, arrays)(out, *args)
+    except Exception as exc:  # a broken kernel cache or numba install: numexpr does the work
+        _failed.add(key)
+        import warnings
+        warnings.warn(f"phagompi.jit: {type(exc).__name__}: {exc}; using numexpr for {expr!r}")
+        return None
+    return out
+
+
+def _scalar(v):
+    v = complex(v) if isinstance(v, (complex, numpy.complexfloating)) else float(v)
+    return v

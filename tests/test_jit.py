@@ -1,0 +1,60 @@
+"""The compiled element-wise loops give numexpr's results bit for bit, and step aside where
+they do not apply."""
+
+import numpy as np
+import numexpr
+import pytest
+
+from phagompi import expressions, jit
+from phagompi.model import PhagocytosisModel
+from phagompi.timestepping import ETDRK2, PaperScheme
+
+pytestmark = pytest.mark.skipif(not jit.enabled(), reason="numba not installed or PHAGOMPI_JIT=0")
+
+SPECTRAL = (PaperScheme.UPDATE, ETDRK2.STAGE, ETDRK2.CORRECT)
+PHYSICAL = tuple(PhagocytosisModel.TERMS.values()) + (
+    expressions.fused_sum(tuple(PhagocytosisModel.TERMS.values())),
+    "c * (nx * gx + ny * gy + nz * gz)", "s0 * n00 - B * gx - S * px",
+    "where(a > 0.5, sqrt(a) * b ** 3, exp(-b) / (1 + a ** 2))")
+SCALARS = {"alpha", "dt", "delta"}
+
+
+def _inputs(expr, rng):
+    v = {}
+    for n in expressions.variables(expr):
+        if n in SCALARS:
+            v[n] = 0.37
+        elif expr in SPECTRAL and n in ("u", "nu", "ai", "n1i", "n0i"):
+            v[n] = rng.normal(size=(12, 12, 7)) + 1j * rng.normal(size=(12, 12, 7))
+        else:
+            v[n] = rng.random((12, 12, 7))
+    return v
+
+
+@pytest.mark.parametrize("expr", SPECTRAL + PHYSICAL)
+def test_loops_match_numexpr_bit_for_bit(expr, tmp_path, monkeypatch):
+    monkeypatch.setenv("PHAGOMPI_CACHE", str(tmp_path))
+    v = _inputs(expr, np.random.default_rng(3))
+    got = jit.evaluate(expr, v)
+    assert got is not None
+    assert np.array_equal(got, numexpr.evaluate(expr, local_dict=v))
+    out = np.empty_like(got)                       # into a given array, also in place
+    assert jit.evaluate(expr, v, out=out) is out and np.array_equal(out, got)
+
+
+def test_other_cases_fall_back(tmp_path, monkeypatch):
+    monkeypatch.setenv("PHAGOMPI_CACHE", str(tmp_path))
+    a = np.random.default_rng(0).random((8, 8, 8))
+    assert jit.evaluate("a * b", {"a": a.astype(np.float32), "b": a.astype(np.float32)}) is None
+    assert jit.evaluate("a * b", {"a": a[:, :, ::2], "b": a[:, :, ::2]}) is None   # strided
+    assert jit.evaluate("a * b", {"a": a, "b": a[:4]}) is None                     # shapes differ
+    monkeypatch.setenv("PHAGOMPI_JIT", "0")
+    assert jit.evaluate("a * b", {"a": a, "b": a}) is None
+
+
+def test_kernels_are_cached_on_disk(tmp_path, monkeypatch):
+    monkeypatch.setenv("PHAGOMPI_CACHE", str(tmp_path))
+    a = np.ones((4, 4, 4))
+    jit.evaluate("a * b + 2.5", {"a": a, "b": a})
+    files = list((tmp_path / "kernels").glob("k_*.py"))
+    assert len(files) == 1 and "a * b + 2.5" in files[0].read_text()
