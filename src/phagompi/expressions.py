@@ -237,7 +237,7 @@ def to_python(expr, arrays):
                     value = None
                 if value is not None and float(value).is_integer() \
                         and abs(value) <= MAX_INTEGER_POWER:
-                    return _power(py(node.left), int(value), "double").replace("1.0 /", "1.0 /")
+                    return _power(py(node.left), int(value), "double")
                 if value == 0.5:
                     return f"math.sqrt({py(node.left)})"
                 return f"({py(node.left)} ** {py(node.right)})"
