@@ -10,7 +10,11 @@ The overlap approaches its limit slowly and geometrically (measured: time consta
 (Aitken) from the last three samples; the run stops once that remainder is below 2 % (and
 t >= 20 s), or fails at ``numerics.reference_t_max``.  A_full is the extrapolated limit.
 
-The reference must itself be sound: a bulk (rho_max >= 0.9), a volume within 1 % of V0, and a
+A reference that goes non-finite is run again with half the step (ETDRK2's fixed points do not
+depend on the step, so a stable step gives the same A_full; the coarse sphere scene at dx 0.8
+needed 0.02 instead of the default 0.05, measured), and a retried result is accepted only when
+the next halving agrees with it to 1e-3 (a step at the edge of stability can settle in a
+spurious state).  The reference must itself be sound: a bulk (rho_max >= 0.9), a volume within 1 % of V0, and a
 steady overlap; otherwise the scene is refused with the reason.  Results are cached on disk
 by every parameter they depend on (``$PHAGOMPI_CACHE``, default ``~/.cache/phagompi``), so a
 sweep does not repeat them.
@@ -38,6 +42,11 @@ T_MIN = 20.0           # s: no reference stops earlier
 MAX_CORRECTION = 0.02  # accept once the extrapolated remainder is below 2 % of the value
 MIN_RHO_MAX = 0.9
 MAX_VOLUME_ERROR = 0.01
+HALVINGS = 5           # a reference that goes non-finite is retried with dt/2, dt/4, ...
+
+
+class NonFinite(SceneError):
+    """The reference run blew up at its step size."""
 
 
 def cache_dir():
@@ -92,7 +101,8 @@ def a_full(scene, index, comm, log=None, use_cache=True):
         if entry is not None:
             log(f"A_full of particle {index}: {entry['A_full']:.6g} (cached, {path})")
             return entry
-    entry = run_reference(ref, comm, log)
+    entry = _run_with_retries(ref, comm, log)
+    entry["reference_dt"] = ref["numerics"]["reference_dt"]
     if use_cache and comm.Get_rank() == 0:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -104,6 +114,42 @@ def a_full(scene, index, comm, log=None, use_cache=True):
         except OSError as exc:
             log(f"warning: could not write the A_full cache {path}: {exc}")
     return entry
+
+
+def _run_with_retries(ref, comm, log):
+    """run_reference at numerics.reference_dt; where that blows up, at dt/2, dt/4, ...
+
+    A step too large for stability can also settle, finite, in a spurious state (measured: the
+    demo's reference at dt 0.1 ends with a 3.3 % volume error and an overlap 8 % off the one
+    that dt 0.05 and 0.025 agree on to 1e-8).  So after a retry a result counts only when the
+    next halving agrees with it to 1e-3, and a failed sanity check there means halve again."""
+    requested = ref["numerics"]["reference_dt"]
+    retried, previous = False, None
+    for _ in range(HALVINGS + 1):
+        dt = ref["numerics"]["reference_dt"]
+        try:
+            entry = run_reference(ref, comm, log)
+        except NonFinite as exc:
+            reason = str(exc)
+        except SceneError as exc:
+            if not retried:
+                raise
+            reason = str(exc)
+        else:
+            if not retried:
+                return entry
+            if previous is not None and \
+                    abs(entry["A_full"] - previous["A_full"]) <= 1e-3 * abs(entry["A_full"]):
+                log(f"A_full reference: dt {2 * dt:g} and {dt:g} agree "
+                    f"({previous['A_full']:.6g}, {entry['A_full']:.6g})")
+                return entry
+            previous, reason = entry, "checking it at half the step"
+        retried = True
+        ref["numerics"]["reference_dt"] = 0.5 * dt
+        log(f"{reason}: retrying with reference_dt {0.5 * dt:g}")
+    raise SceneError(f"reference run for A_full: no sound result from reference_dt {requested:g} "
+                     f"down to {ref['numerics']['reference_dt'] * 2:g}; reduce "
+                     "numerics.reference_dt or refine grid.dx")
 
 
 def _extrapolate(values):
@@ -154,8 +200,7 @@ def run_reference(ref, comm, log):
             step += 1
             t = step * dt
         if not grid.all_finite(problem.state[0]):
-            raise SceneError(f"reference run for A_full went non-finite at t = {t:g} s; "
-                             "reduce numerics.reference_dt")
+            raise NonFinite(f"reference run for A_full went non-finite at t = {t:g} s")
         rho = grid.backward(problem.state[0])
         overlaps.append(grid.integral(body.Phi * rho))
         value, correction = _extrapolate(overlaps)
