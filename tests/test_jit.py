@@ -58,3 +58,29 @@ def test_kernels_are_cached_on_disk(tmp_path, monkeypatch):
     jit.evaluate("a * b + 2.5", {"a": a, "b": a})
     files = list((tmp_path / "kernels").glob("k_*.py"))
     assert len(files) == 1 and "a * b + 2.5" in files[0].read_text()
+
+
+@pytest.mark.parametrize("scene,overrides", [
+    ("demo", []),
+    ("two-beads-90", ["grid.n=48", "grid.dx=0.8", "particles.0.radius=3", "particles.1.radius=3", "cell.radius=9"]),
+])
+def test_fused_right_hand_side_is_bit_for_bit_the_unfused_one(scene, overrides, monkeypatch):
+    """Three paper steps and one right-hand side, all terms in one compiled loop against
+    numexpr's separate passes: identical arrays (one bead, and two beads with two sources)."""
+    from phagompi.build import build
+    from phagompi.scene import load_scene
+    from phagompi.timestepping import make_integrator
+
+    def trajectory():
+        pr = build(load_scene(scene, overrides))
+        integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), 0.01)
+        st = pr.state
+        for _ in range(3):
+            st = integ.step(st, 0.0, pr.model.nonlinear)
+        return [a.copy() for a in pr.model.nonlinear(st, 0.0)]
+
+    fused = trajectory()
+    monkeypatch.setenv("PHAGOMPI_JIT", "0")
+    plain = trajectory()
+    assert all(np.array_equal(a, b) for a, b in zip(fused, plain))
+    assert np.max(np.abs(fused[1])) > 0          # the actin source is there

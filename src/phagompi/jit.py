@@ -61,20 +61,7 @@ def source(expr, names, arrays):
 def _load(expr, names, arrays):
     key = (expr, tuple(names), tuple(sorted(arrays)))
     if key not in _kernels:
-        text = source(expr, names, arrays)
-        digest = hashlib.sha1(text.encode()).hexdigest()[:16]
-        d = kernel_dir()
-        d.mkdir(parents=True, exist_ok=True)
-        path = d / f"k_{digest}.py"
-        if not path.exists():
-            tmp = d / f".k_{digest}.{os.getpid()}.tmp"
-            tmp.write_text(text)
-            os.replace(tmp, path)          # atomic: several ranks may write the same kernel
-        spec = importlib.util.spec_from_file_location(f"phagompi_kernel_{digest}", path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module       # numba's cache finds the module by its name
-        spec.loader.exec_module(module)
-        _kernels[key] = module.kernel
+        _kernels[key] = _compile(source(expr, names, arrays))
     return _kernels[key]
 
 
@@ -117,3 +104,87 @@ def evaluate(expr, variables, out=None):
 def _scalar(v):
     v = complex(v) if isinstance(v, (complex, numpy.complexfloating)) else float(v)
     return v
+
+
+def evaluate_many(temps, results, variables, outs):
+    """One compiled loop for several expressions: ``temps`` (name, expr) pairs computed first
+    (per element, as locals: later expressions may use their names), then ``results`` (exprs)
+    stored into ``outs``.  Every read of an element happens before any write to it, so an
+    output may be one of the inputs.  Returns False (nothing done) where :func:`evaluate`
+    would not apply."""
+    if not enabled():
+        return False
+    local = [n for n, _ in temps]
+    names = []
+    for _, e in temps:
+        names += [n for n in expressions.variables(e) if n not in names and n not in local]
+    for e in results:
+        names += [n for n in expressions.variables(e) if n not in names and n not in local]
+    arrays, shape = set(), None
+    for n in names:
+        v = variables[n]
+        if isinstance(v, numpy.ndarray) and v.ndim > 0:
+            if v.dtype not in _DTYPES or not v.flags.c_contiguous or (shape is not None and v.shape != shape):
+                return False
+            shape = v.shape
+            arrays.add(n)
+        elif not isinstance(v, (int, float, complex, numpy.number)) or isinstance(v, bool):
+            return False
+    if shape is None or any(o.shape != shape or o.dtype not in _DTYPES or not o.flags.c_contiguous
+                            for o in outs):
+        return False
+    key = ("many", tuple(temps), tuple(results), tuple(names), tuple(sorted(arrays)))
+    if key in _failed:
+        return False
+    try:
+        kern = _load_many(key, temps, results, names, arrays)
+        kern(*outs, *[variables[n] if n in arrays else _scalar(variables[n]) for n in names])
+    except Exception as exc:  # as in evaluate: numexpr does the work instead
+        _failed.add(key)
+        import warnings
+        warnings.warn(f"phagompi.jit: {type(exc).__name__}: {exc}; fused loop not used")
+        return False
+    return True
+
+
+def _load_many(key, temps, results, names, arrays):
+    if key in _kernels:
+        return _kernels[key]
+    local = {n for n, _ in temps}
+
+    def py(e):
+        text = expressions.to_python(e, arrays | local)
+        for n in local:                       # temporaries are scalars of this element
+            text = text.replace(f"a_{n}[i]", f"t_{n}")
+        return text
+
+    outs = ", ".join(f"out{k}" for k in range(len(results)))
+    args = ", ".join(f"a_{n}" if n in arrays else f"s_{n}" for n in names)
+    lines = ["import math", "", "import numba", "", ""]
+    lines += [f"# {n} = {e}" for n, e in temps] + [f"# out{k} = {e}" for k, e in enumerate(results)]
+    lines += ["@numba.njit(cache=True, nogil=True)", f"def kernel({outs}, {args}):"]
+    lines += [f"    o{k} = out{k}.reshape(-1)" for k in range(len(results))]
+    lines += [f"    a_{n} = a_{n}.reshape(-1)" for n in names if n in arrays]
+    lines += ["    for i in range(o0.size):"]
+    lines += [f"        t_{n} = {py(e)}" for n, e in temps]
+    lines += [f"        r{k} = {py(e)}" for k, e in enumerate(results)]
+    lines += [f"        o{k}[i] = r{k}" for k in range(len(results))]
+    _kernels[key] = _compile("\n".join(lines) + "\n")
+    return _kernels[key]
+
+
+def _compile(text):
+    """Write ``text`` to the kernel cache (once) and import its ``kernel``."""
+    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
+    d = kernel_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / f"k_{digest}.py"
+    if not path.exists():
+        tmp = d / f".k_{digest}.{os.getpid()}.tmp"
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    spec = importlib.util.spec_from_file_location(f"phagompi_kernel_{digest}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module.kernel

@@ -232,12 +232,17 @@ class PhagocytosisModel:
         computes each s_b into ``s_out[b]`` (a new array where that is None)."""
         be = self.grid.backend
         v = {"gx": grad_rho[0], "gy": grad_rho[1], "gz": grad_rho[2]}
-        added = [[] for _ in range(3)]
-        subtracted = [[] for _ in range(3)]
         for b, (coef, n) in enumerate(self._sources):
             v[f"s{b}"] = be.evaluate("c * (nx * gx + ny * gy + nz * gz)",
                                      {"c": coef, "nx": n[0], "ny": n[1], "nz": n[2], **v},
                                      out=s_out[b])
+        return self._component_expressions(v, p)
+
+    def _component_expressions(self, v, p):
+        """The three actin component expressions in s_b (computed elsewhere), n_b, B, S."""
+        added = [[] for _ in range(3)]
+        subtracted = [[] for _ in range(3)]
+        for b, (coef, n) in enumerate(self._sources):
             for i in range(3):
                 v[f"n{b}{i}"] = n[i]
                 added[i].append(f"s{b} * n{b}{i}")
@@ -279,6 +284,33 @@ class PhagocytosisModel:
             work = self._buffers = [self.grid.empty() for _ in range(need)]
         return work
 
+    def _fused(self, rho, grad_rho, p, delta, scratch, out):
+        """Every physical term in one compiled pass (CPU with numba: :func:`jit.evaluate_many`),
+        the same expressions and operations as the passes below, so the same bits.  The results
+        go to scratch and to rho, gx, gy (all read before any is written).  False: not done."""
+        from . import jit
+        if (self.grid.backend.name != "numpy" or not self.evolve_actin
+                or self.params.surface_tension_correction or not jit.enabled()):
+            return False
+        variables, exprs = self._actin_expressions_fused(grad_rho, p)
+        variables.update(self._vars(rho, grad_rho, p, delta))
+        temps = [(f"s{b}", f"c{b} * (n{b}0 * gx + n{b}1 * gy + n{b}2 * gz)")
+                 for b in range(len(self._sources))]
+        results = [self.rho_expression()] + [e or "0.0 * gx" for e in exprs]
+        targets = [scratch, rho, grad_rho[0], grad_rho[1]]
+        if not jit.evaluate_many(temps, results, variables, targets):
+            return False
+        for i, a in enumerate(targets):
+            self.grid.forward(a, out[i], overwrite_input=True)
+        return True
+
+    def _actin_expressions_fused(self, grad_rho, p):
+        """As :meth:`_actin_expressions`, with each s_b left to the fused loop (coefficient c_b)."""
+        v = {"gx": grad_rho[0], "gy": grad_rho[1], "gz": grad_rho[2]}
+        for b, (coef, _) in enumerate(self._sources):
+            v[f"c{b}"] = coef
+        return self._component_expressions(v, p)
+
     def nonlinear(self, state, t):
         """Spectral coefficients of every non-linear-constant term of eqs. (1)-(2).
 
@@ -289,6 +321,8 @@ class PhagocytosisModel:
         scratch = work[4 + 3 * self.evolve_actin]
         delta = self.volume_constraint(rho)
         out = [g.empty_spectral() for _ in state]
+        if self._fused(rho, grad_rho, p, delta, scratch, out):
+            return out
         g.backend.evaluate(self.rho_expression(), self._vars(rho, grad_rho, p, delta), out=scratch)
         if self.params.surface_tension_correction:
             scratch += self.surface_tension_correction(state[0], grad_rho)
