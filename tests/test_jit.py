@@ -45,7 +45,7 @@ def test_loops_match_numexpr_bit_for_bit(expr, tmp_path, monkeypatch):
 def test_other_cases_fall_back(tmp_path, monkeypatch):
     monkeypatch.setenv("PHAGOMPI_CACHE", str(tmp_path))
     a = np.random.default_rng(0).random((8, 8, 8))
-    assert jit.evaluate("a * b", {"a": a.astype(np.float32), "b": a.astype(np.float32)}) is None
+    assert jit.evaluate("a * b", {"a": a.astype(np.float32), "b": a}) is None       # mixed
     assert jit.evaluate("a * b", {"a": a[:, :, ::2], "b": a[:, :, ::2]}) is None   # strided
     assert jit.evaluate("a * b", {"a": a, "b": a[:4]}) is None                     # shapes differ
     monkeypatch.setenv("PHAGOMPI_JIT", "0")
@@ -84,3 +84,20 @@ def test_fused_right_hand_side_is_bit_for_bit_the_unfused_one(scene, overrides, 
     plain = trajectory()
     assert all(np.array_equal(a, b) for a, b in zip(fused, plain))
     assert np.max(np.abs(fused[1])) > 0          # the actin source is there
+
+
+@pytest.mark.parametrize("expr", SPECTRAL + PHYSICAL)
+def test_single_precision_loops_stay_single_and_match_numexpr(expr, tmp_path, monkeypatch):
+    monkeypatch.setenv("PHAGOMPI_CACHE", str(tmp_path))
+    v = {k: (x.astype(np.complex64 if np.iscomplexobj(x) else np.float32) if isinstance(x, np.ndarray)
+             else x) for k, x in _inputs(expr, np.random.default_rng(4)).items()}
+    got = jit.evaluate(expr, v)
+    ref = numexpr.evaluate(expr, local_dict=v)
+    assert got.dtype in (np.float32, np.complex64)
+    exact = numexpr.evaluate(expr, local_dict={k: (x.astype(np.complex128 if np.iscomplexobj(x)
+                                                             else np.float64)
+                                                   if isinstance(x, np.ndarray) else x)
+                                               for k, x in v.items()})
+    scale = np.max(np.abs(exact))
+    assert np.max(np.abs(got - exact)) < 1e-5 * scale       # single-precision round-off
+    assert np.max(np.abs(got - ref)) < 1e-5 * scale

@@ -208,14 +208,15 @@ PY_FUNCTIONS = {"sqrt": "math.sqrt", "exp": "math.exp", "expm1": "math.expm1", "
                 "tanh": "math.tanh", "arctan": "math.atan", "abs": "abs"}
 
 
-def to_python(expr, arrays):
+def to_python(expr, arrays, single=False):
     """The scalar Python expression of ``expr`` at element ``i`` (for a compiled loop): a name
-    in ``arrays`` becomes ``a_<name>[i]``, any other ``s_<name>``.  Integer powers become
+    in ``arrays`` becomes ``a_<name>[i]``, any other ``s_<name>``; ``single``: literals are
+    float32 (``np.float32(...)``), so a float32 loop never computes in double.  Integer powers become
     products in numexpr's order, so the loop computes the same operations as numexpr."""
 
     def py(node):
         if isinstance(node, ast.Constant):
-            return repr(float(node.value))
+            return f"np.float32({float(node.value)!r})" if single else repr(float(node.value))
         if isinstance(node, ast.Name):
             return f"a_{node.id}[i]" if node.id in arrays else f"s_{node.id}"
         if isinstance(node, ast.UnaryOp):
@@ -237,6 +238,8 @@ def to_python(expr, arrays):
                     value = None
                 if value is not None and float(value).is_integer() \
                         and abs(value) <= MAX_INTEGER_POWER:
+                    if single and value <= 0:
+                        raise ExpressionError(f"{expr!r}: no single-precision loop for ** {value}")
                     return _power(py(node.left), int(value), "double")
                 if value == 0.5:
                     return f"math.sqrt({py(node.left)})"

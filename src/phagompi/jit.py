@@ -10,9 +10,10 @@ Each kernel is generated as Python source from the expression text
 (:func:`phagompi.expressions.to_python`), written once to the kernel cache
 (``$PHAGOMPI_CACHE/kernels``, default ``~/.cache/phagompi/kernels``) and compiled by numba
 with ``cache=True``, so later processes load it instead of compiling it (about 1 s each).
-``PHAGOMPI_JIT=0`` turns it off; without numba, or for other dtypes (float32: numexpr keeps
-its own float32 arithmetic), shapes that differ or arrays that are not contiguous,
-:func:`evaluate` returns None and the caller uses numexpr.
+float32/complex64 loops compute in single precision (float32 literals and scalars); they agree
+with numexpr to round-off, not bit for bit.  ``PHAGOMPI_JIT=0`` turns it off; without numba,
+for mixed precisions, shapes that differ or arrays that are not contiguous, :func:`evaluate`
+returns None and the caller uses numexpr.
 """
 
 from __future__ import annotations
@@ -27,7 +28,9 @@ import numpy
 
 from . import expressions
 
-_DTYPES = (numpy.dtype(numpy.float64), numpy.dtype(numpy.complex128))
+_DOUBLE = (numpy.dtype(numpy.float64), numpy.dtype(numpy.complex128))
+_SINGLE = (numpy.dtype(numpy.float32), numpy.dtype(numpy.complex64))
+_DTYPES = _DOUBLE + _SINGLE
 _kernels = {}
 _failed = set()
 
@@ -44,25 +47,33 @@ def kernel_dir():
     return Path(root) / "kernels"
 
 
-def source(expr, names, arrays):
+def source(expr, names, arrays, single=False):
     """The Python source of the loop kernel for ``expr`` (``names`` in call order)."""
     args = ", ".join(f"a_{n}" if n in arrays else f"s_{n}" for n in names)
     flat = "".join(f"    a_{n} = a_{n}.reshape(-1)\n" for n in names if n in arrays)
-    return ("import math\n\nimport numba\n\n\n"
+    return ("import math\n\nimport numba\nimport numpy as np\n\n\n"
             f"# {expr}\n"
             "@numba.njit(cache=True, nogil=True)\n"
             f"def kernel(out, {args}):\n"
             "    o = out.reshape(-1)\n"
             f"{flat}"
             "    for i in range(o.size):\n"
-            f"        o[i] = {expressions.to_python(expr, arrays)}\n")
+            f"        o[i] = {expressions.to_python(expr, arrays, single)}\n")
 
 
-def _load(expr, names, arrays):
-    key = (expr, tuple(names), tuple(sorted(arrays)))
+def _load(key, expr, names, arrays, single):
     if key not in _kernels:
-        _kernels[key] = _compile(source(expr, names, arrays))
+        _kernels[key] = _compile(source(expr, names, arrays, single))
     return _kernels[key]
+
+
+def _precision(dtypes):
+    """True for single, False for double, None for a mixture (not compiled)."""
+    if all(d in _DOUBLE for d in dtypes):
+        return False
+    if all(d in _SINGLE for d in dtypes):
+        return True
+    return None
 
 
 def evaluate(expr, variables, out=None):
@@ -87,12 +98,15 @@ def evaluate(expr, variables, out=None):
         out = numpy.empty(shape, dtype=numpy.result_type(*dtypes))
     elif out.shape != shape or out.dtype not in _DTYPES or not out.flags.c_contiguous:
         return None
-    args = [variables[n] if n in arrays else _scalar(variables[n]) for n in names]
-    key = (expr, tuple(names), tuple(sorted(arrays)))
+    single = _precision(dtypes + [out.dtype])
+    if single is None:
+        return None
+    args = [variables[n] if n in arrays else _scalar(variables[n], single) for n in names]
+    key = (expr, tuple(names), tuple(sorted(arrays)), single)
     if key in _failed:
         return None
     try:
-        _load(expr, names, arrays)(out, *args)
+        _load(key, expr, names, arrays, single)(out, *args)
     except Exception as exc:  # a broken kernel cache or numba install: numexpr does the work
         _failed.add(key)
         import warnings
@@ -101,9 +115,10 @@ def evaluate(expr, variables, out=None):
     return out
 
 
-def _scalar(v):
-    v = complex(v) if isinstance(v, (complex, numpy.complexfloating)) else float(v)
-    return v
+def _scalar(v, single=False):
+    if isinstance(v, (complex, numpy.complexfloating)):
+        return numpy.complex64(v) if single else complex(v)
+    return numpy.float32(v) if single else float(v)
 
 
 def evaluate_many(temps, results, variables, outs):
@@ -120,7 +135,7 @@ def evaluate_many(temps, results, variables, outs):
         names += [n for n in expressions.variables(e) if n not in names and n not in local]
     for e in results:
         names += [n for n in expressions.variables(e) if n not in names and n not in local]
-    arrays, shape = set(), None
+    arrays, shape, dtypes = set(), None, [o.dtype for o in outs]
     for n in names:
         v = variables[n]
         if isinstance(v, numpy.ndarray) and v.ndim > 0:
@@ -128,17 +143,21 @@ def evaluate_many(temps, results, variables, outs):
                 return False
             shape = v.shape
             arrays.add(n)
+            dtypes.append(v.dtype)
         elif not isinstance(v, (int, float, complex, numpy.number)) or isinstance(v, bool):
             return False
     if shape is None or any(o.shape != shape or o.dtype not in _DTYPES or not o.flags.c_contiguous
                             for o in outs):
         return False
-    key = ("many", tuple(temps), tuple(results), tuple(names), tuple(sorted(arrays)))
+    single = _precision(dtypes)
+    if single is None:
+        return False
+    key = ("many", tuple(temps), tuple(results), tuple(names), tuple(sorted(arrays)), single)
     if key in _failed:
         return False
     try:
-        kern = _load_many(key, temps, results, names, arrays)
-        kern(*outs, *[variables[n] if n in arrays else _scalar(variables[n]) for n in names])
+        kern = _load_many(key, temps, results, names, arrays, single)
+        kern(*outs, *[variables[n] if n in arrays else _scalar(variables[n], single) for n in names])
     except Exception as exc:  # as in evaluate: numexpr does the work instead
         _failed.add(key)
         import warnings
@@ -147,20 +166,20 @@ def evaluate_many(temps, results, variables, outs):
     return True
 
 
-def _load_many(key, temps, results, names, arrays):
+def _load_many(key, temps, results, names, arrays, single):
     if key in _kernels:
         return _kernels[key]
     local = {n for n, _ in temps}
 
     def py(e):
-        text = expressions.to_python(e, arrays | local)
+        text = expressions.to_python(e, arrays | local, single)
         for n in local:                       # temporaries are scalars of this element
             text = text.replace(f"a_{n}[i]", f"t_{n}")
         return text
 
     outs = ", ".join(f"out{k}" for k in range(len(results)))
     args = ", ".join(f"a_{n}" if n in arrays else f"s_{n}" for n in names)
-    lines = ["import math", "", "import numba", "", ""]
+    lines = ["import math", "", "import numba", "import numpy as np", "", ""]
     lines += [f"# {n} = {e}" for n, e in temps] + [f"# out{k} = {e}" for k, e in enumerate(results)]
     lines += ["@numba.njit(cache=True, nogil=True)", f"def kernel({outs}, {args}):"]
     lines += [f"    o{k} = out{k}.reshape(-1)" for k in range(len(results))]
