@@ -45,11 +45,16 @@ def test_a_retried_result_needs_the_next_halving_to_agree(monkeypatch):
     assert seen == [0.4, 0.2, 0.1, 0.05]
 
 
-def test_first_sanity_failure_is_not_retried(monkeypatch):
-    """A failed check at the requested step is a finding about the scene, not the step."""
-    _scripted(monkeypatch, [SceneError("volume off by 1.5 %")])
+def test_sanity_failures_are_retried_at_most_twice(monkeypatch):
+    """A failed check can be the step's doing (r_p 3 at dx 0.8: 1.53 % off V0 at dt 0.05), so it
+    is retried at half the step; failing a third time it is the scene's, reported as such."""
+    seen = _scripted(monkeypatch, [SceneError("volume off by 1.5 %")] * 3)
     with pytest.raises(SceneError, match="volume off"):
         reference._run_with_retries(_ref(), None, lambda *a: None)
+    assert seen == [0.4, 0.2, 0.1]
+    seen = _scripted(monkeypatch, [SceneError("volume off by 1.5 %"), 84.0, 84.01])
+    assert reference._run_with_retries(_ref(), None, lambda *a: None)["A_full"] == 84.01
+    assert seen == [0.4, 0.2, 0.1]
 
 
 def test_gives_up_after_the_last_halving(monkeypatch):

@@ -14,7 +14,7 @@ A reference that goes non-finite is run again with half the step (ETDRK2's fixed
 depend on the step, so a stable step gives the same A_full; the coarse sphere scene at dx 0.8
 needed 0.02 instead of the default 0.05, measured), and a retried result is accepted only when
 the next halving agrees with it to 1e-3 (a step at the edge of stability can settle in a
-spurious state).  The reference must itself be sound: a bulk (rho_max >= 0.9), a volume within 1 % of V0, and a
+spurious state).  The reference must itself be sound: a bulk (rho_max >= 0.8), a volume within 1 % of V0, and a
 steady overlap; otherwise the scene is refused with the reason.  Results are cached on disk
 by every parameter they depend on (``$PHAGOMPI_CACHE``, default ``~/.cache/phagompi``), so a
 sweep does not repeat them.
@@ -40,9 +40,10 @@ from .timestepping import make_integrator
 WINDOW = 5.0           # s between overlap samples
 T_MIN = 20.0           # s: no reference stops earlier
 MAX_CORRECTION = 0.02  # accept once the extrapolated remainder is below 2 % of the value
-MIN_RHO_MAX = 0.9
+MIN_RHO_MAX = 0.8     # r_p 11 in r_c 14 (Fig. 1B) has a shell of rho_max 0.87 at dx 0.8 (measured)
 MAX_VOLUME_ERROR = 0.01
 HALVINGS = 5           # a reference that goes non-finite is retried with dt/2, dt/4, ...
+SANITY_HALVINGS = 2    # ... and one that fails a sanity check, at most twice
 
 
 class NonFinite(SceneError):
@@ -77,7 +78,7 @@ def cache_key(ref):
                                                       "reference_dt")},
         "particle": {k: p[k] for k in ("shape", "radius", "semi_axes", "length", "axis", "kappa",
                                        "beta", "D_psi")},
-        "version": 3,
+        "version": 4,
     }
     text = json.dumps(parts, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20], parts
@@ -122,9 +123,10 @@ def _run_with_retries(ref, comm, log):
     A step too large for stability can also settle, finite, in a spurious state (measured: the
     demo's reference at dt 0.1 ends with a 3.3 % volume error and an overlap 8 % off the one
     that dt 0.05 and 0.025 agree on to 1e-8).  So after a retry a result counts only when the
-    next halving agrees with it to 1e-3, and a failed sanity check there means halve again."""
+    next halving agrees with it to 1e-3.  A failed sanity check is retried at half the step
+    too, at most SANITY_HALVINGS times, then reported as the scene's."""
     requested = ref["numerics"]["reference_dt"]
-    retried, previous = False, None
+    retried, previous, failed_checks = False, None, 0
     for _ in range(HALVINGS + 1):
         dt = ref["numerics"]["reference_dt"]
         try:
@@ -132,7 +134,10 @@ def _run_with_retries(ref, comm, log):
         except NonFinite as exc:
             reason = str(exc)
         except SceneError as exc:
-            if not retried:
+            # a failed sanity check can be the step's doing too (measured: r_p 3 at dx 0.8 ends
+            # 1.53 % off V0 at dt 0.05); after SANITY_HALVINGS of them it is the scene's
+            failed_checks += 1
+            if failed_checks > SANITY_HALVINGS:
                 raise
             reason = str(exc)
         else:

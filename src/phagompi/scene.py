@@ -79,7 +79,7 @@ SECTIONS = {
         "decomposition": ("choice", "pencil", ("pencil", "slab"), None, "MPI decomposition"),
         "reference": ("choice", "auto", ("auto", "none"), None, "A_full reference run"),
         "reference_t_max": ("num", 200.0, 0.0, 1e5, "longest reference run, s"),
-        "reference_dt": ("num", 0.05, 1e-6, 10.0, "time step of the reference run (ETDRK2), s"),
+        "reference_dt": ("num", 0.02, 1e-6, 10.0, "time step of the reference run (ETDRK2), s"),
     },
 }
 
