@@ -125,6 +125,16 @@ def _power(base, exponent, real):
     return f"({_literal(1, real)} / {result})" if exponent < 0 else result
 
 
+def _exponent(node):
+    """The number of a literal exponent (``2``, ``-1``, ``0.5``), else None."""
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) \
+            and isinstance(node.operand, ast.Constant):
+        return -node.operand.value
+    if isinstance(node, ast.Constant):
+        return node.value
+    return None
+
+
 def to_cuda(expr, real="double"):
     """The CUDA C expression of ``expr``; ``real`` ('double' or 'float') types its literals."""
     if real not in ("double", "float"):
@@ -144,14 +154,7 @@ def to_cuda(expr, real="double"):
             return inner
         if isinstance(node, ast.BinOp):
             if isinstance(node.op, ast.Pow):
-                e = node.right
-                if isinstance(e, ast.UnaryOp) and isinstance(e.op, ast.USub) \
-                        and isinstance(e.operand, ast.Constant):
-                    value = -e.operand.value
-                elif isinstance(e, ast.Constant):
-                    value = e.value
-                else:
-                    value = None
+                value = _exponent(node.right)
                 if value is not None and float(value).is_integer() \
                         and abs(value) <= MAX_INTEGER_POWER:
                     return _power(c(node.left), int(value), real)
@@ -228,14 +231,7 @@ def to_python(expr, arrays, single=False):
             return inner
         if isinstance(node, ast.BinOp):
             if isinstance(node.op, ast.Pow):
-                e = node.right
-                if isinstance(e, ast.UnaryOp) and isinstance(e.op, ast.USub) \
-                        and isinstance(e.operand, ast.Constant):
-                    value = -e.operand.value
-                elif isinstance(e, ast.Constant):
-                    value = e.value
-                else:
-                    value = None
+                value = _exponent(node.right)
                 if value is not None and float(value).is_integer() \
                         and abs(value) <= MAX_INTEGER_POWER:
                     if single and value <= 0:

@@ -81,19 +81,10 @@ def evaluate(expr, variables, out=None):
     if not enabled():
         return None
     names = expressions.variables(expr)
-    arrays, shape, dtypes = set(), None, []
-    for n in names:
-        v = variables[n]
-        if isinstance(v, numpy.ndarray) and v.ndim > 0:
-            if v.dtype not in _DTYPES or not v.flags.c_contiguous or (shape is not None and v.shape != shape):
-                return None
-            shape = v.shape
-            arrays.add(n)
-            dtypes.append(v.dtype)
-        elif not isinstance(v, (int, float, complex, numpy.number)) or isinstance(v, bool):
-            return None
-    if shape is None:
+    found = _classify(names, variables)
+    if found is None:
         return None
+    arrays, shape, dtypes = found
     if out is None:
         out = numpy.empty(shape, dtype=numpy.result_type(*dtypes))
     elif out.shape != shape or out.dtype not in _DTYPES or not out.flags.c_contiguous:
@@ -113,6 +104,23 @@ def evaluate(expr, variables, out=None):
         warnings.warn(f"phagompi.jit: {type(exc).__name__}: {exc}; using numexpr for {expr!r}")
         return None
     return out
+
+
+def _classify(names, variables):
+    """(array names, their common shape, their dtypes), or None where a loop does not apply:
+    an array of another dtype, layout or shape, a value neither array nor number, no array."""
+    arrays, shape, dtypes = set(), None, []
+    for n in names:
+        v = variables[n]
+        if isinstance(v, numpy.ndarray) and v.ndim > 0:
+            if v.dtype not in _DTYPES or not v.flags.c_contiguous or (shape is not None and v.shape != shape):
+                return None
+            shape = v.shape
+            arrays.add(n)
+            dtypes.append(v.dtype)
+        elif not isinstance(v, (int, float, complex, numpy.number)) or isinstance(v, bool):
+            return None
+    return None if shape is None else (arrays, shape, dtypes)
 
 
 def _scalar(v, single=False):
@@ -135,21 +143,13 @@ def evaluate_many(temps, results, variables, outs):
         names += [n for n in expressions.variables(e) if n not in names and n not in local]
     for e in results:
         names += [n for n in expressions.variables(e) if n not in names and n not in local]
-    arrays, shape, dtypes = set(), None, [o.dtype for o in outs]
-    for n in names:
-        v = variables[n]
-        if isinstance(v, numpy.ndarray) and v.ndim > 0:
-            if v.dtype not in _DTYPES or not v.flags.c_contiguous or (shape is not None and v.shape != shape):
-                return False
-            shape = v.shape
-            arrays.add(n)
-            dtypes.append(v.dtype)
-        elif not isinstance(v, (int, float, complex, numpy.number)) or isinstance(v, bool):
-            return False
-    if shape is None or any(o.shape != shape or o.dtype not in _DTYPES or not o.flags.c_contiguous
-                            for o in outs):
+    found = _classify(names, variables)
+    if found is None:
         return False
-    single = _precision(dtypes)
+    arrays, shape, dtypes = found
+    if any(o.shape != shape or o.dtype not in _DTYPES or not o.flags.c_contiguous for o in outs):
+        return False
+    single = _precision(dtypes + [o.dtype for o in outs])
     if single is None:
         return False
     key = ("many", tuple(temps), tuple(results), tuple(names), tuple(sorted(arrays)), single)

@@ -109,10 +109,40 @@ TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
 RESUMABLE = {("time", "t_end"), ("time", "progress_every")} | {("output", k) for k in SECTIONS["output"]}
 
 
+def toml_names(package, folder):
+    """Names of the ``folder/*.toml`` files shipped in ``package`` (the built-ins of a kind)."""
+    try:
+        root = resources.files(package) / folder
+        return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+    except OSError:
+        return []
+
+
+def read_toml(source, what, package, folder, error=SceneError):
+    """(raw dict, origin, default name, path or None) of ``source``: a TOML file, or the name of
+    a built-in ``package/folder/<name>.toml``.  ``what`` names the kind in error messages."""
+    source = str(source)
+    path = Path(source)
+    if path.suffix == ".toml" or path.exists():
+        if not path.exists():
+            raise error(f"{what} file {source!r} does not exist")
+        text, origin, name = path.read_text(), str(path), path.stem
+    elif source in toml_names(package, folder):
+        text = (resources.files(package) / folder / f"{source}.toml").read_text()
+        origin, name, path = f"built-in:{source}", source, None
+    else:
+        raise error(f"{what} {source!r} is neither a file nor a built-in {what} "
+                    f"(built-ins: {', '.join(toml_names(package, folder))})")
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{origin}: not valid TOML ({exc})") from None
+    return raw, origin, name, path
+
+
 def builtin_names():
     """Names of the built-in scenes."""
-    root = resources.files("phagompi") / "scenes"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+    return toml_names("phagompi", "scenes")
 
 
 def builtin_text(name):
@@ -121,24 +151,9 @@ def builtin_text(name):
 
 def load_scene(source=None, overrides=()):
     """Load a scene from a file path or built-in name (None: 'demo'), apply overrides, validate."""
-    source = "demo" if source is None else str(source)
-    path = Path(source)
-    if path.suffix == ".toml" or path.exists():
-        if not path.exists():
-            raise SceneError(f"scene file {source!r} does not exist")
-        text = path.read_text()
-        origin = str(path)
-    elif source in builtin_names():
-        text = builtin_text(source)
-        origin = f"built-in:{source}"
-    else:
-        raise SceneError(f"scene {source!r} is neither a file nor a built-in scene "
-                         f"(built-ins: {', '.join(builtin_names())})")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{origin}: not valid TOML ({exc})") from None
-    raw.setdefault("name", path.stem if origin == str(path) else source)
+    raw, origin, name, _ = read_toml("demo" if source is None else source, "scene",
+                                     "phagompi", "scenes")
+    raw.setdefault("name", name)
     for item in overrides:
         apply_override(raw, item)
     scene = resolve(raw)

@@ -27,12 +27,11 @@ import re
 import time
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 from mpi4py import MPI
 
-from .scene import RESUMABLE, _parse_value, _toml_value, load_scene, to_toml
+from .scene import RESUMABLE, _parse_value, _toml_value, load_scene, read_toml, to_toml, toml_names
 
 TOP_KEYS = {"name", "description", "base", "out", "set", "vary"}
 RANGE_KEYS = {"start", "stop", "num", "step"}
@@ -73,32 +72,13 @@ class Case:
 # ----------------------------------------------------------------------------- loading
 def builtin_names():
     """Names of the built-in sweeps."""
-    root = resources.files("phagompi") / "sweeps"
-    try:
-        return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
-    except OSError:
-        return []
+    return toml_names("phagompi", "sweeps")
 
 
 def load_sweep(source, overrides=(), out=None):
     """Read a sweep file or built-in sweep, apply ``--set`` items, expand the cases."""
-    source = str(source)
-    path = Path(source)
-    if path.suffix == ".toml" or path.exists():
-        if not path.exists():
-            raise SweepError(f"sweep file {source!r} does not exist")
-        text, origin, here = path.read_text(), str(path), path.resolve().parent
-        default_name = path.stem
-    elif source in builtin_names():
-        text = (resources.files("phagompi") / "sweeps" / f"{source}.toml").read_text()
-        origin, here, default_name = f"built-in:{source}", None, source
-    else:
-        raise SweepError(f"sweep {source!r} is neither a file nor a built-in sweep "
-                         f"(built-ins: {', '.join(builtin_names())})")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{origin}: not valid TOML ({exc})") from None
+    raw, origin, default_name, path = read_toml(source, "sweep", "phagompi", "sweeps", SweepError)
+    here = path.resolve().parent if path is not None else None
     unknown = set(raw) - TOP_KEYS
     if unknown:
         raise SweepError(f"{origin}: unknown key {sorted(unknown)[0]!r}; allowed: "

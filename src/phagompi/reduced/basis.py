@@ -34,7 +34,6 @@ class CosineBasis:
         # (dR/dtheta) / sin(theta), exact at the poles: sin(k t)/sin(t) = U_{k-1}(cos t)
         U = np.empty((n + 1, n + 1))
         U[:, 0] = 0.0
-        c = np.cos(self.theta)
         interior = (self.theta > 0) & (self.theta < np.pi)
         for kk in range(1, n + 1):
             U[interior, kk] = np.sin(kk * self.theta[interior]) / np.sin(self.theta[interior])

@@ -9,11 +9,7 @@ its slow time t~ = eps^2 t.
 
 from __future__ import annotations
 
-import tomllib
-from importlib import resources
-from pathlib import Path
-
-from ..scene import SceneError, _check, apply_override
+from ..scene import SceneError, _check, apply_override, read_toml, toml_names
 
 INF = float("inf")
 
@@ -56,27 +52,12 @@ SCHEMA = {
 
 
 def builtin_names():
-    root = resources.files("phagompi.reduced") / "scenes"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+    return toml_names("phagompi.reduced", "scenes")
 
 
 def load_reduced_scene(source="fig5", overrides=()):
     """Load a reduced scene (a path or a built-in name), apply overrides, validate."""
-    path = Path(str(source))
-    if path.suffix == ".toml" or path.exists():
-        if not path.exists():
-            raise SceneError(f"reduced scene file {str(source)!r} does not exist")
-        text, origin, name = path.read_text(), str(path), path.stem
-    elif source in builtin_names():
-        text = (resources.files("phagompi.reduced") / "scenes" / f"{source}.toml").read_text()
-        origin, name = f"built-in:{source}", str(source)
-    else:
-        raise SceneError(f"reduced scene {str(source)!r} is neither a file nor a built-in "
-                         f"(built-ins: {', '.join(builtin_names())})")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{origin}: not valid TOML ({exc})") from None
+    raw, origin, name, _ = read_toml(source, "reduced scene", "phagompi.reduced", "scenes")
     for item in overrides:
         apply_override(raw, item)
     scene = resolve(raw)
