@@ -19,6 +19,8 @@ CuPy's reserved kernel names (``i``, ``_ind``...).  Literals take the kernel's r
 from __future__ import annotations
 
 import ast
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import lru_cache
 
 #: numexpr function -> CUDA C function (real arguments)
@@ -87,8 +89,10 @@ def _check(node, expr):
         raise ExpressionError(f"{expr!r}: {type(node).__name__} is not supported")
 
 
+@lru_cache(maxsize=None)
 def variables(expr):
-    """The variable names of ``expr``, in order of first appearance."""
+    """The variable names of ``expr``, in order of first appearance (a tuple; cached, since the
+    time step asks for the same few expressions every step)."""
     seen = []
 
     def walk(node):
@@ -99,7 +103,7 @@ def variables(expr):
                 walk(child)
 
     walk(parse(expr))
-    return seen
+    return tuple(seen)
 
 
 def _literal(value, real):
@@ -135,44 +139,71 @@ def _exponent(node):
     return None
 
 
-def to_cuda(expr, real="double"):
-    """The CUDA C expression of ``expr``; ``real`` ('double' or 'float') types its literals."""
-    if real not in ("double", "float"):
-        raise ValueError(f"real = {real!r}: 'double' or 'float'")
+@dataclass(frozen=True)
+class _Dialect:
+    """How one target language writes the pieces of an expression (see :func:`_translate`)."""
 
-    def c(node):
+    literal: Callable            # float -> text
+    name: Callable               # variable name -> text
+    functions: dict              # numexpr function -> target function
+    logic: dict                  # ast.BitAnd / ast.BitOr -> operator text
+    invert: str                  # the prefix of a logical not
+    sqrt: str
+    power: str                   # general power, with {0} base and {1} exponent
+    where: str                   # with {0} condition, {1} if true, {2} if false
+    real: str = "double"         # literal type of the integer-power products
+    nonpositive_powers: bool = True
+
+
+def _translate(expr, d):
+    """``expr`` written in dialect ``d``: integer powers as products in numexpr's order,
+    everything else node by node.  One walker for every target, so they cannot drift apart."""
+
+    def w(node):
         if isinstance(node, ast.Constant):
-            return _literal(node.value, real)
+            return d.literal(node.value)
         if isinstance(node, ast.Name):
-            return f"v_{node.id}"
+            return d.name(node.id)
         if isinstance(node, ast.UnaryOp):
-            inner = c(node.operand)
+            inner = w(node.operand)
             if isinstance(node.op, ast.USub):
                 return f"(-{inner})"
             if isinstance(node.op, ast.Invert):
-                return f"(!{inner})"
+                return f"({d.invert}{inner})"
             return inner
         if isinstance(node, ast.BinOp):
             if isinstance(node.op, ast.Pow):
                 value = _exponent(node.right)
                 if value is not None and float(value).is_integer() \
                         and abs(value) <= MAX_INTEGER_POWER:
-                    return _power(c(node.left), int(value), real)
+                    if value <= 0 and not d.nonpositive_powers:
+                        raise ExpressionError(f"{expr!r}: no single-precision loop for ** {value}")
+                    return _power(w(node.left), int(value), d.real)
                 if value == 0.5:
-                    return f"sqrt({c(node.left)})"
-                return f"pow({c(node.left)}, {c(node.right)})"
-            op = _BINARY.get(type(node.op)) or _LOGIC[type(node.op)]
-            return f"({c(node.left)} {op} {c(node.right)})"
+                    return f"{d.sqrt}({w(node.left)})"
+                return d.power.format(w(node.left), w(node.right))
+            op = _BINARY.get(type(node.op)) or d.logic[type(node.op)]
+            return f"({w(node.left)} {op} {w(node.right)})"
         if isinstance(node, ast.Compare):
-            return f"({c(node.left)} {_COMPARE[type(node.ops[0])]} {c(node.comparators[0])})"
+            return f"({w(node.left)} {_COMPARE[type(node.ops[0])]} {w(node.comparators[0])})"
         if isinstance(node, ast.Call):
-            args = [c(a) for a in node.args]
+            args = [w(a) for a in node.args]
             if node.func.id == "where":
-                return f"({args[0]} ? {args[1]} : {args[2]})"
-            return f"{FUNCTIONS[node.func.id]}({args[0]})"
+                return d.where.format(*args)
+            return f"{d.functions[node.func.id]}({args[0]})"
         raise ExpressionError(f"{expr!r}: cannot translate {type(node).__name__}")  # pragma: no cover
 
-    return c(parse(expr))
+    return w(parse(expr))
+
+
+def to_cuda(expr, real="double"):
+    """The CUDA C expression of ``expr``; ``real`` ('double' or 'float') types its literals."""
+    if real not in ("double", "float"):
+        raise ValueError(f"real = {real!r}: 'double' or 'float'")
+    return _translate(expr, _Dialect(
+        literal=lambda v: _literal(v, real), name=lambda n: f"v_{n}", functions=FUNCTIONS,
+        logic=_LOGIC, invert="!", sqrt="sqrt", power="pow({0}, {1})",
+        where="({0} ? {1} : {2})", real=real))
 
 
 def _without_sign(node):
@@ -217,41 +248,8 @@ def to_python(expr, arrays, single=False):
     float32 (``np.float32(...)``), so a float32 loop never computes in double.  Integer powers become
     products in numexpr's order, so the loop computes the same operations as numexpr."""
 
-    def py(node):
-        if isinstance(node, ast.Constant):
-            return f"np.float32({float(node.value)!r})" if single else repr(float(node.value))
-        if isinstance(node, ast.Name):
-            return f"a_{node.id}[i]" if node.id in arrays else f"s_{node.id}"
-        if isinstance(node, ast.UnaryOp):
-            inner = py(node.operand)
-            if isinstance(node.op, ast.USub):
-                return f"(-{inner})"
-            if isinstance(node.op, ast.Invert):
-                return f"(not {inner})"
-            return inner
-        if isinstance(node, ast.BinOp):
-            if isinstance(node.op, ast.Pow):
-                value = _exponent(node.right)
-                if value is not None and float(value).is_integer() \
-                        and abs(value) <= MAX_INTEGER_POWER:
-                    if single and value <= 0:
-                        raise ExpressionError(f"{expr!r}: no single-precision loop for ** {value}")
-                    return _power(py(node.left), int(value), "double")
-                if value == 0.5:
-                    return f"math.sqrt({py(node.left)})"
-                return f"({py(node.left)} ** {py(node.right)})"
-            if isinstance(node.op, ast.BitAnd):
-                return f"({py(node.left)} and {py(node.right)})"
-            if isinstance(node.op, ast.BitOr):
-                return f"({py(node.left)} or {py(node.right)})"
-            return f"({py(node.left)} {_BINARY[type(node.op)]} {py(node.right)})"
-        if isinstance(node, ast.Compare):
-            return f"({py(node.left)} {_COMPARE[type(node.ops[0])]} {py(node.comparators[0])})"
-        if isinstance(node, ast.Call):
-            args = [py(a) for a in node.args]
-            if node.func.id == "where":
-                return f"({args[1]} if {args[0]} else {args[2]})"
-            return f"{PY_FUNCTIONS[node.func.id]}({args[0]})"
-        raise ExpressionError(f"{expr!r}: cannot translate {type(node).__name__}")  # pragma: no cover
-
-    return py(parse(expr))
+    return _translate(expr, _Dialect(
+        literal=(lambda v: f"np.float32({float(v)!r})") if single else (lambda v: repr(float(v))),
+        name=lambda n: f"a_{n}[i]" if n in arrays else f"s_{n}", functions=PY_FUNCTIONS,
+        logic={ast.BitAnd: "and", ast.BitOr: "or"}, invert="not ", sqrt="math.sqrt",
+        power="({0} ** {1})", where="({1} if {0} else {2})", nonpositive_powers=not single))
