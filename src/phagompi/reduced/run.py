@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene import SceneError
+from ..scene import SceneError, _toml_value
 from .scene import load_reduced_scene
 from .solver import Limits, ReducedModel, ReducedParameters
 
@@ -129,13 +129,13 @@ def _write_h5(path, scene, result):
 
 
 def _to_toml(scene):
-    lines = [f"description = {json.dumps(scene['description'])}", ""]
+    lines = [f"description = {_toml_value(scene['description'])}", ""]
     for sec in ("geometry", "model", "numerics", "time", "limits"):
         lines.append(f"[{sec}]")
         for k, v in scene[sec].items():
             if v is None or (sec, k) == ("geometry", "lambda_r"):   # lambda_r = r0 / R0
                 continue
-            lines.append(f"{k} = {json.dumps(v) if not isinstance(v, float) else repr(v)}")
+            lines.append(f"{k} = {_toml_value(v)}")
         lines.append("")
     return "\n".join(lines)
 
