@@ -23,7 +23,7 @@ fi
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 export PYTHONPATH="$PWD/src${PYTHONPATH:+:$PYTHONPATH}" OMP_NUM_THREADS=1
 t0=$SECONDS
-timeout 240 "$PY" -m phagompi.gpucheck "$@"
+timeout 240 "$PY" -m phagompi.commands.gpucheck "$@"
 status=$?
 if "$PY" -c "import pytest" >/dev/null 2>&1; then
     # --noconftest: tests/conftest.py needs mpi4py, which this machine may lack

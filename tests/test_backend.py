@@ -13,13 +13,13 @@ import pytest
 
 import fakecupy
 from phagompi import expressions
-from phagompi.backend import BackendError, get_backend, kernel_source
-from phagompi.build import build
-from phagompi.grid import Grid
-from phagompi.model import PhagocytosisModel
-from phagompi.observables import Observables
-from phagompi.scene import load_scene
-from phagompi.timestepping import ETDRK2, PaperScheme, make_integrator
+from phagompi.core.backend import BackendError, get_backend, kernel_source
+from phagompi.setup.build import build
+from phagompi.core.grid import Grid
+from phagompi.physics.model import PhagocytosisModel
+from phagompi.physics.observables import Observables
+from phagompi.setup.scene import load_scene
+from phagompi.core.timesteppers import ETDRK2, PaperScheme, make_integrator
 
 SPHERE = ["grid.n=32", "grid.dx=1.6", "cell.radius=8", "particles.0.radius=5",
           "numerics.reference=none", "model.static_relax_time=0.2"]
@@ -207,8 +207,8 @@ def test_fields_stay_on_the_device_while_stepping(monkeypatch):
 
 
 def test_a_gpu_checkpoint_restarts_on_the_cpu_and_back(monkeypatch, tmp_path):
-    from phagompi.checkpoint import load_arrays, write_checkpoint
-    from phagompi.simulation import Simulation
+    from phagompi.io.checkpoint import load_arrays, write_checkpoint
+    from phagompi.simulation.loop import Simulation
 
     fakecupy.install(monkeypatch)
     runs = {}

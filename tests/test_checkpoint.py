@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from phagompi.checkpoint import CheckpointError, checksum, list_checkpoints
-from phagompi.grid import Grid
-from phagompi.run import resume_run, run_scene
+from phagompi.io.checkpoint import CheckpointError, checksum, list_checkpoints
+from phagompi.core.grid import Grid
+from phagompi.commands.run import resume_run, run_scene
 
 SMALL = ["grid.n=32", "cell.radius=5", "particles.0.radius=2", "time.dt=0.05",
          "cell.center=[12.8,12.8,11.0]", "numerics.reference=none", "output.checkpoint_every=0.5",
@@ -133,7 +133,7 @@ def test_bad_checkpoints_are_refused_and_nothing_is_overwritten(tmp_path_factory
 
 
 def cli(*args, env=None):
-    return [sys.executable, "-m", "phagompi.cli", *args]
+    return [sys.executable, "-m", "phagompi.commands.cli", *args]
 
 
 def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from phagompi.grid import Grid
-from phagompi.operators import Operators
+from phagompi.core.grid import Grid
+from phagompi.core.operators import Operators
 
 pytestmark = pytest.mark.mpi
 

@@ -6,8 +6,8 @@ import numexpr
 import pytest
 
 from phagompi import expressions, jit
-from phagompi.model import PhagocytosisModel
-from phagompi.timestepping import ETDRK2, PaperScheme
+from phagompi.physics.model import PhagocytosisModel
+from phagompi.core.timesteppers import ETDRK2, PaperScheme
 
 pytestmark = pytest.mark.skipif(not jit.enabled(), reason="numba not installed or PHAGOMPI_JIT=0")
 
@@ -67,9 +67,9 @@ def test_kernels_are_cached_on_disk(tmp_path, monkeypatch):
 def test_fused_right_hand_side_is_bit_for_bit_the_unfused_one(scene, overrides, monkeypatch):
     """Three paper steps and one right-hand side, all terms in one compiled loop against
     numexpr's separate passes: identical arrays (one bead, and two beads with two sources)."""
-    from phagompi.build import build
-    from phagompi.scene import load_scene
-    from phagompi.timestepping import make_integrator
+    from phagompi.setup.build import build
+    from phagompi.setup.scene import load_scene
+    from phagompi.core.timesteppers import make_integrator
 
     def trajectory():
         pr = build(load_scene(scene, overrides))

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from phagompi.build import build
-from phagompi.grid import Grid
-from phagompi.model import Parameters, PhagocytosisModel
-from phagompi.observables import Observables
-from phagompi.operators import Operators
-from phagompi.scene import load_scene
-from phagompi.simulation import Simulation
-from phagompi.static_fields import interface_width, tanh_sphere
-from phagompi.timestepping import make_integrator
+from phagompi.setup.build import build
+from phagompi.core.grid import Grid
+from phagompi.physics.model import Parameters, PhagocytosisModel
+from phagompi.physics.observables import Observables
+from phagompi.core.operators import Operators
+from phagompi.setup.scene import load_scene
+from phagompi.simulation.loop import Simulation
+from phagompi.physics.static_fields import interface_width, tanh_sphere
+from phagompi.core.timesteppers import make_integrator
 
 pytestmark = pytest.mark.mpi
 

@@ -13,7 +13,7 @@ import pytest
 from mpi4py import MPI
 
 from phagompi import plotting, render3d
-from phagompi.scene import load_scene, to_toml
+from phagompi.setup.scene import load_scene, to_toml
 
 N, DX = 32, 0.8
 L = N * DX
@@ -249,7 +249,7 @@ def test_bad_input_is_one_line_value_error(tmp_path):
 
 def cli(*args):
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    return subprocess.run([sys.executable, "-m", "phagompi.cli", "plot", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "phagompi.commands.cli", "plot", *args], capture_output=True,
                           text=True, env=dict(env, MPLBACKEND="Agg", OMP_NUM_THREADS="1"), timeout=300)
 
 
@@ -266,7 +266,7 @@ def test_cli_plots_everything_without_a_display(tmp_path):
 
 
 def test_a_real_tiny_run_plots(tmp_path):
-    from phagompi.run import run_scene
+    from phagompi.commands.run import run_scene
 
     sets = ["grid.n=32", "cell.radius=8", "cell.center=[12.8,12.8,10]", "particles.0.radius=2",
             "time.t_end=1", "output.snapshot_every=1", "output.checkpoint_every=0",
@@ -285,7 +285,7 @@ def test_a_real_tiny_run_plots(tmp_path):
 
 @pytest.mark.mpi(min_size=2)
 def test_under_mpirun_only_rank_0_plots(tmp_path_factory):
-    from phagompi.cli import main
+    from phagompi.commands.cli import main
 
     comm = MPI.COMM_WORLD
     base = comm.bcast(str(tmp_path_factory.mktemp("plot-mpi")) if comm.rank == 0 else None)

@@ -11,7 +11,7 @@ from phagompi.reduced import profiles, terms
 from phagompi.reduced.basis import CosineBasis
 from phagompi.reduced.scene import load_reduced_scene
 from phagompi.reduced.solver import Limits, ReducedModel, ReducedParameters
-from phagompi.scene import SceneError
+from phagompi.setup.scene import SceneError
 
 P5 = dict(tau=10.0, D_rho=0.5, D_p=0.2)
 
@@ -194,7 +194,7 @@ def test_scene_errors_name_the_field():
 
 
 def test_command_writes_outputs_and_refuses_to_overwrite(tmp_path):
-    from phagompi.cli import main
+    from phagompi.commands.cli import main
     out = tmp_path / "r"
     args = ["reduced", "fig5", "--out", str(out), "--set", "numerics.n=128", "--no-figures"]
     assert main(args) == 0

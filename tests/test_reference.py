@@ -3,7 +3,7 @@
 import pytest
 
 from phagompi import reference
-from phagompi.scene import SceneError
+from phagompi.setup.scene import SceneError
 
 
 def _scripted(monkeypatch, outcomes):

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from phagompi.scene import SceneError, builtin_names, load_scene, resolve, to_toml
+from phagompi.setup.scene import SceneError, builtin_names, load_scene, resolve, to_toml
 
 PAPER_SCENES = {"sphere", "small-sphere", "large-sphere", "spherocylinder", "two-beads-45",
                 "two-beads-90", "two-beads-180", "substrate", "oblate-bottom", "oblate-rim",
@@ -16,7 +16,7 @@ PAPER_SCENES = {"sphere", "small-sphere", "large-sphere", "spherocylinder", "two
 
 
 def phagompi(*args, cwd=None, env=None):
-    return subprocess.run([sys.executable, "-m", "phagompi.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "phagompi.commands.cli", *args], capture_output=True,
                           text=True, cwd=cwd, env=env, timeout=600)
 
 
@@ -111,7 +111,7 @@ def test_run_writes_outputs_and_refuses_to_overwrite(tmp_path):
 @pytest.mark.parametrize("name", sorted(PAPER_SCENES))
 def test_builtin_scene_runs_coarse(tmp_path, name):
     """Every built-in scene at 48^3, dx 2.2 (box 105.6 um): builds, runs, stays in range."""
-    from phagompi.run import run_scene
+    from phagompi.commands.run import run_scene
 
     overrides = ["grid.n=48", "grid.dx=2.2", "time.dt=0.01", "time.t_end=0.3",
                  "time.output_every=0.1", "numerics.reference=none", "model.static_relax_time=1.0"]
@@ -130,7 +130,7 @@ def test_builtin_scene_runs_coarse(tmp_path, name):
 
 def test_reference_refuses_a_cell_without_bulk(tmp_path):
     """A cell barely larger than the interface around a big bead has no bulk: refused."""
-    from phagompi.reference import a_full
+    from phagompi.simulation.reference import a_full
     from mpi4py import MPI
 
     scene = load_scene("demo", ["grid.n=32", "cell.radius=2", "particles.0.radius=6",

@@ -7,11 +7,11 @@ stops with the clear instability message.
 
 import pytest
 
-from phagompi.build import build
-from phagompi.observables import Observables
-from phagompi.scene import load_scene
-from phagompi.simulation import Simulation, Unstable
-from phagompi.timestepping import make_integrator
+from phagompi.setup.build import build
+from phagompi.physics.observables import Observables
+from phagompi.setup.scene import load_scene
+from phagompi.simulation.loop import Simulation, Unstable
+from phagompi.core.timesteppers import make_integrator
 
 pytestmark = pytest.mark.mpi
 

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from phagompi.cli import main
-from phagompi.extrapolate import final_engulfment
-from phagompi.scene import load_scene
-from phagompi.sweep import SUMMARY_TAIL, SweepError, load_sweep, run_sweep, t_half
+from phagompi.commands.cli import main
+from phagompi.analysis.extrapolate import final_engulfment
+from phagompi.setup.scene import load_scene
+from phagompi.commands.sweep import SUMMARY_TAIL, SweepError, load_sweep, run_sweep, t_half
 
 # a cell of radius 9 um and a bead of 3 um on a 32^3 grid (dx 1): about 170 steps/s on 1 core
 SMALL = {"grid.n": 32, "grid.dx": 1.0, "cell.radius": 9.0, "cell.center": [16.0, 16.0, 13.0],
@@ -176,7 +176,7 @@ def test_interrupted_sweep_resumes_and_skips_finished_cases(tmp_path):
                        **{"time.t_end": 20.0, "output.checkpoint_every": 1.0})
     out = tmp_path / "o"
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    proc = subprocess.Popen([sys.executable, "-m", "phagompi.cli", "sweep", str(path), "--out",
+    proc = subprocess.Popen([sys.executable, "-m", "phagompi.commands.cli", "sweep", str(path), "--out",
                              str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env)
     first = out / "cases" / "c000-particles.0.theta=0"
@@ -221,7 +221,7 @@ def test_interrupted_sweep_resumes_and_skips_finished_cases(tmp_path):
 
 
 def test_array_task_runs_one_case_and_summary_only_collects(tmp_path, capsys):
-    from phagompi.scene import builtin_text
+    from phagompi.setup.scene import builtin_text
 
     base = tmp_path / "scenes" / "cell.toml"        # a base file, relative to the sweep file
     base.parent.mkdir()

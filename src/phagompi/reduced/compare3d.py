@@ -21,11 +21,11 @@ import math
 import numpy as np
 from mpi4py import MPI
 
-from ..grid import Grid
-from ..model import Body, Parameters, PhagocytosisModel
-from ..operators import Operators
-from ..static_fields import tanh_sphere
-from ..timestepping import make_integrator
+from phagompi.core.grid import Grid
+from phagompi.physics.model import Body, Parameters, PhagocytosisModel
+from phagompi.core.operators import Operators
+from phagompi.physics.static_fields import tanh_sphere
+from phagompi.core.timesteppers import make_integrator
 
 
 def build_3d(scene, epsilon, dx, comm=None, dtype="float64", quasi_static_p=True):
@@ -90,7 +90,7 @@ def interface_radius(rho, dx, center, theta, n_phi=8, r_max=None):
 
 def compare(scene, epsilon, dx, dt, times, comm=None, log=print, result=None, quasi_static_p=True):
     """Run both models to the scaled ``times``; rows of (t~, chi_reduced, chi_3d, max|dR|, ...)."""
-    from .run import solve_scene
+    from phagompi.reduced.run import solve_scene
     comm = comm or MPI.COMM_WORLD
     if result is None:
         result = solve_scene(scene)
@@ -143,7 +143,7 @@ def write_outputs(out, rows, theta, shapes, result, epsilon):
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    from .figures import _bead_circle, _pyplot
+    from phagompi.reduced.figures import _bead_circle, _pyplot
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 5.2), constrained_layout=True)
     cmap = plt.get_cmap("viridis")
@@ -181,9 +181,9 @@ def add_parser(sub):
 
 
 def _cmd(args):
-    from ..scene import SceneError
-    from .scene import load_reduced_scene
-    from .run import solve_scene
+    from phagompi.setup.scene import SceneError
+    from phagompi.reduced.scene import load_reduced_scene
+    from phagompi.reduced.run import solve_scene
     if not 0 < args.epsilon <= 1:
         raise SceneError(f"--epsilon {args.epsilon:g}: must be in (0, 1]")
     try:

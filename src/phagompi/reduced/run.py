@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scene import SceneError, _toml_value
-from .scene import load_reduced_scene
-from .solver import Limits, ReducedModel, ReducedParameters
+from phagompi.setup.scene import SceneError, _toml_value
+from phagompi.reduced.scene import load_reduced_scene
+from phagompi.reduced.solver import Limits, ReducedModel, ReducedParameters
 
 OUTPUTS = ("reduced.toml", "shape.h5", "R.csv", "observables.csv", "summary.json")
 
@@ -98,7 +98,7 @@ def run_reduced(source="fig5", overrides=(), out=None, overwrite=False, figures=
         f"(cap fraction {summary['A_cap_max']:.3f}) at t = {summary['t_max_engulfment']:.4g} "
         f"(unscaled {summary['t_max_engulfment'] / eps ** 2:.4g})")
     if figures:
-        from .figures import cross_sections, surfaces
+        from phagompi.reduced.figures import cross_sections, surfaces
         st = stages_of(result, scene["time"]["stages"])
         for path in (surfaces(result, st, out / "fig5b.png"), cross_sections(result, st, out / "fig5c.png")):
             log(f"  wrote {path}")

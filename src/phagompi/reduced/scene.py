@@ -1,6 +1,6 @@
 """Reduced-model scene files (TOML): the scaled parameters of appendix B, numerics, times.
 
-Same conventions as the 3D scenes (``phagompi.scene``): defaults filled, ``--set key=value``
+Same conventions as the 3D scenes (``phagompi.setup.scene``): defaults filled, ``--set key=value``
 overrides, each bad field refused with one line naming it and its allowed range.  Built-ins
 live in ``phagompi/reduced/scenes/*.toml`` (``fig5``: the parameters of the paper's Fig. 5).
 All lengths are in the scaled units of the reduced model (cell radius R0 ~ 1-10), times in
@@ -9,7 +9,7 @@ its slow time t~ = eps^2 t.
 
 from __future__ import annotations
 
-from ..scene import SceneError, _check, apply_override, read_toml, toml_names
+from phagompi.setup.scene import SceneError, _check, apply_override, read_toml, toml_names
 
 INF = float("inf")
 

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import terms
-from .basis import CosineBasis
-from .profiles import pushing_integral
+from phagompi.reduced import terms
+from phagompi.reduced.basis import CosineBasis
+from phagompi.reduced.profiles import pushing_integral
 
 
 @dataclass(frozen=True)

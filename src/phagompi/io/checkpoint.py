@@ -28,7 +28,7 @@ import h5py
 import numpy
 from mpi4py import MPI
 
-from . import __version__
+from phagompi import __version__
 
 FORMAT_VERSION = 1
 MASK64 = (1 << 64) - 1

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy
 
-from . import comm as _comm
+from phagompi.core import comm as _comm
 
 _LIVE = weakref.WeakSet()
 
@@ -42,8 +42,8 @@ def _release_plans():
     for grid in list(_LIVE):
         grid.close()
 
-from .backend import Backend, get_backend, real_and_complex, set_threads
-from .fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
+from phagompi.core.backend import Backend, get_backend, real_and_complex, set_threads
+from phagompi.core.fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
 
 DECOMPOSITIONS = ("pencil", "slab")
 DEALIAS_MODES = ("none", "2/3", "3/2")

@@ -17,12 +17,12 @@ import time
 
 from mpi4py import MPI
 
-from .build import build
-from .observables import Observables
-from .reference import a_full
-from .scene import load_scene
-from .simulation import Simulation, Unstable
-from .timestepping import make_integrator
+from phagompi.setup.build import build
+from phagompi.physics.observables import Observables
+from phagompi.simulation.reference import a_full
+from phagompi.setup.scene import load_scene
+from phagompi.simulation.loop import Simulation, Unstable
+from phagompi.core.timesteppers import make_integrator
 
 GRIDS = {0.8: 40, 0.4: 80}
 

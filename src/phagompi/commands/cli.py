@@ -19,8 +19,8 @@ def cmd_info(args):
     import mpi4py
     import numpy
 
-    from . import __version__
-    from .grid import Grid
+    from phagompi import __version__
+    from phagompi.core.grid import Grid
 
     comm = MPI.COMM_WORLD
     g = Grid(args.n, args.dx)
@@ -38,7 +38,7 @@ def cmd_info(args):
 
 
 def cmd_bench_fft(args):
-    from .benchmarks import time_transforms
+    from phagompi.commands.bench import time_transforms
 
     rows = time_transforms(args.n, repeat=args.repeat, dtypes=args.dtype,
                            decompositions=args.decomposition)
@@ -52,7 +52,7 @@ def cmd_bench_fft(args):
 
 
 def cmd_bench_step(args):
-    from .benchmarks import time_steps
+    from phagompi.commands.bench import time_steps
 
     rows = time_steps(args.n, steps=args.steps, scheme=args.scheme, dtypes=args.dtype,
                       threads=args.threads, decomposition=args.decomposition)
@@ -81,7 +81,7 @@ def cmd_bench_step(args):
 def cmd_bench_checkpoint(args):
     import tempfile
 
-    from .benchmarks import time_checkpoint
+    from phagompi.commands.bench import time_checkpoint
 
     comm = MPI.COMM_WORLD
     d = comm.bcast(tempfile.mkdtemp(prefix="phagompi-bench-", dir=args.dir) if comm.Get_rank() == 0
@@ -97,7 +97,7 @@ def cmd_bench_checkpoint(args):
 
 
 def cmd_bench_wp(args):
-    from . import workprecision as wp
+    from phagompi.commands import workprecision as wp
 
     res = wp.study(quick=args.quick, log=_print0)
     _print0(wp.table(res))
@@ -115,8 +115,8 @@ def cmd_check_core(args):
     """Until the model lands: an honest check of the distributed core (diffusion of a mode)."""
     import numpy as np
 
-    from .grid import Grid
-    from .operators import Operators
+    from phagompi.core.grid import Grid
+    from phagompi.core.operators import Operators
 
     g = Grid(args.n, 0.8)
     ops = Operators(g)
@@ -143,7 +143,7 @@ def cmd_check_core(args):
 def cmd_scenes(args):
     import tomllib
 
-    from .scene import builtin_names, builtin_text
+    from phagompi.setup.scene import builtin_names, builtin_text
 
     for name in builtin_names():
         desc = tomllib.loads(builtin_text(name)).get("description", "")
@@ -152,19 +152,19 @@ def cmd_scenes(args):
 
 
 def cmd_run(args):
-    from .run import run_scene
+    from phagompi.commands.run import run_scene
 
     return run_scene(args.scene, args.set, args.out, overwrite=args.overwrite)
 
 
 def cmd_resume(args):
-    from .run import resume_run
+    from phagompi.commands.run import resume_run
 
     return resume_run(args.directory, args.set, checkpoint=args.checkpoint)
 
 
 def cmd_inspect(args):
-    from .inspect import describe_file
+    from phagompi.io.inspect import describe_file
 
     _print0(describe_file(args.file))
     return 0
@@ -237,10 +237,10 @@ def build_parser():
 
     sc = sub.add_parser("scenes", help="list the built-in scenes")
     sc.set_defaults(func=cmd_scenes)
-    from .plotting import add_parser as _add_plot; _add_plot(sub)
-    from .reduced.run import add_parser as _add_reduced; _add_reduced(sub)
-    from .reduced.compare3d import add_parser as _add_vs3d; _add_vs3d(sub)
-    from .sweep import add_parser as _add_sweep; _add_sweep(sub)
+    from phagompi.analysis.plotting import add_parser as _add_plot; _add_plot(sub)
+    from phagompi.reduced.run import add_parser as _add_reduced; _add_reduced(sub)
+    from phagompi.reduced.compare3d import add_parser as _add_vs3d; _add_vs3d(sub)
+    from phagompi.commands.sweep import add_parser as _add_sweep; _add_sweep(sub)
     return p
 
 

@@ -7,7 +7,7 @@ in numexpr's order, without fast-math, so nothing is reassociated or contracted 
 (``tests/test_jit.py`` checks every expression of the model and the integrators bit for bit).
 
 Each kernel is generated as Python source from the expression text
-(:func:`phagompi.expressions.to_python`), written once to the kernel cache
+(:func:`phagompi.core.kernels.expressions.to_python`), written once to the kernel cache
 (``$PHAGOMPI_CACHE/kernels``, default ``~/.cache/phagompi/kernels``) and compiled by numba
 with ``cache=True``, so later processes load it instead of compiling it (about 1 s each).
 float32/complex64 loops compute in single precision (float32 literals and scalars); they agree
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy
 
-from . import expressions
+from phagompi.core.kernels import expressions
 
 _DOUBLE = (numpy.dtype(numpy.float64), numpy.dtype(numpy.complex128))
 _SINGLE = (numpy.dtype(numpy.float32), numpy.dtype(numpy.complex64))
@@ -101,7 +101,7 @@ def evaluate(expr, variables, out=None):
     except Exception as exc:  # a broken kernel cache or numba install: numexpr does the work
         _failed.add(key)
         import warnings
-        warnings.warn(f"phagompi.jit: {type(exc).__name__}: {exc}; using numexpr for {expr!r}")
+        warnings.warn(f"phagompi.core.kernels.jit: {type(exc).__name__}: {exc}; using numexpr for {expr!r}")
         return None
     return out
 
@@ -161,7 +161,7 @@ def evaluate_many(temps, results, variables, outs):
     except Exception as exc:  # as in evaluate: numexpr does the work instead
         _failed.add(key)
         import warnings
-        warnings.warn(f"phagompi.jit: {type(exc).__name__}: {exc}; fused loop not used")
+        warnings.warn(f"phagompi.core.kernels.jit: {type(exc).__name__}: {exc}; fused loop not used")
         return False
     return True
 

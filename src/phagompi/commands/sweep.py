@@ -31,7 +31,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from .scene import RESUMABLE, _parse_value, _toml_value, load_scene, read_toml, to_toml, toml_names
+from phagompi.setup.scene import RESUMABLE, _parse_value, _toml_value, load_scene, read_toml, to_toml, toml_names
 
 TOP_KEYS = {"name", "description", "base", "out", "set", "vary"}
 RANGE_KEYS = {"start", "stop", "num", "step"}
@@ -360,7 +360,7 @@ def t_half(t, A, level=0.5):
 
 
 def summary_row(sweep, case):
-    from .extrapolate import final_engulfment
+    from phagompi.analysis.extrapolate import final_engulfment
 
     d = case_dir(sweep, case)
     status, message = case_status(d)
@@ -441,8 +441,8 @@ def prepare(sweep, comm, write=True):
 
 def run_case(sweep, case, action, comm, group=0):
     """Run or resume one case on ``comm``; returns its status word."""
-    from .checkpoint import CheckpointError
-    from .run import resume_run, run_scene
+    from phagompi.io.checkpoint import CheckpointError
+    from phagompi.commands.run import resume_run, run_scene
 
     d = case_dir(sweep, case)
     leader = comm.Get_rank() == 0
@@ -497,7 +497,7 @@ def run_case(sweep, case, action, comm, group=0):
 
 def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None):
     """``phagompi sweep``: run the cases (all, or only index ``case``); returns the exit status."""
-    from .signals import SignalFlag
+    from phagompi.simulation.signals import SignalFlag
 
     comm = MPI.COMM_WORLD if comm is None else comm
     size, rank = comm.Get_size(), comm.Get_rank()

@@ -19,7 +19,8 @@ from types import ModuleType
 
 import numpy
 
-from . import expressions, jit
+from phagompi.core.kernels import expressions
+from phagompi.core.kernels import jit
 
 try:  # fused element-wise evaluation on the CPU
     import numexpr as _numexpr

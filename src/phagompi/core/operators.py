@@ -1,4 +1,4 @@
-"""Spectral differential operators on a :class:`~phagompi.grid.Grid`, written once.
+"""Spectral differential operators on a :class:`~phagompi.core.grid.Grid`, written once.
 
 All operators act on spectral coefficients (the local pencil) and use only the grid's array
 module, so they run unchanged on every backend and every decomposition.  Conventions:

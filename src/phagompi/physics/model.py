@@ -30,8 +30,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .expressions import fused_sum
-from .static_fields import interface_width
+from phagompi.core.kernels.expressions import fused_sum
+from phagompi.physics.static_fields import interface_width
 
 
 @dataclass
@@ -288,7 +288,7 @@ class PhagocytosisModel:
         """Every physical term in one compiled pass (CPU with numba: :func:`jit.evaluate_many`),
         the same expressions and operations as the passes below, so the same bits.  The results
         go to scratch and to rho, gx, gy (all read before any is written).  False: not done."""
-        from . import jit
+        from phagompi.core.kernels import jit
         if (self.grid.backend.name != "numpy" or not self.evolve_actin
                 or self.params.surface_tension_correction or not jit.enabled()):
             return False

@@ -1,6 +1,6 @@
 """A run: the time loop, output writers, progress, and the stop on instability.
 
-The :class:`Simulation` advances a :class:`~phagompi.build.Problem` with an integrator to
+The :class:`Simulation` advances a :class:`~phagompi.setup.build.Problem` with an integrator to
 ``t_end`` (fixed dt; the step count sets the time, so output times are exact multiples), writes
 one observables row every ``output_every`` (flushed at once: a killed run keeps every row it
 wrote), presents particles at their appear_time, and stops on every rank with
@@ -15,8 +15,8 @@ import time
 
 from mpi4py import MPI
 
-from .build import make_particle_body, measure_extent
-from .geometry import direction
+from phagompi.setup.build import make_particle_body, measure_extent
+from phagompi.physics.geometry import direction
 
 
 class Unstable(RuntimeError):
@@ -103,13 +103,13 @@ class Simulation:
         self.rows = []
         self.rows_written = 0        # data rows of the observables file up to this state
         self.rhs_evaluations = 0
-        self.checkpointer = None     # callable(sim) -> path, see phagompi.run
+        self.checkpointer = None     # callable(sim) -> path, see phagompi.commands.run
         self.checkpoint_stride = None
         self.checkpoint_every = None   # s (adaptive runs)
         self.checkpoint_wall = None  # seconds
         self.snapshots = None
         self.snapshot_stride = None
-        self.signals = None          # phagompi.signals.SignalFlag
+        self.signals = None          # phagompi.simulation.signals.SignalFlag
         self._last_ckpt_wall = time.perf_counter()
 
     def _present_particles(self):

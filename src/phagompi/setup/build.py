@@ -6,12 +6,12 @@ from dataclasses import dataclass
 
 import numpy
 
-from .geometry import Substrate, place_particle
-from .grid import Grid
-from .model import Body, Parameters, PhagocytosisModel
-from .operators import Operators
-from .scene import SceneError
-from .static_fields import interface_width, relax_indicator, tanh_sphere
+from phagompi.physics.geometry import Substrate, place_particle
+from phagompi.core.grid import Grid
+from phagompi.physics.model import Body, Parameters, PhagocytosisModel
+from phagompi.core.operators import Operators
+from phagompi.setup.scene import SceneError
+from phagompi.physics.static_fields import interface_width, relax_indicator, tanh_sphere
 
 
 @dataclass

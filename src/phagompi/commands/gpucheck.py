@@ -1,7 +1,7 @@
 """The single-GPU check behind ``benchmarks/gpu_check.sh``: correctness against numpy, then
 timings against the FFT floor and peak device memory.
 
-    python -m phagompi.gpucheck [--check-n 64] [--sizes 128 256] [--steps 20]
+    python -m phagompi.commands.gpucheck [--check-n 64] [--sizes 128 256] [--steps 20]
 
 1. Correctness: the sphere scene at ``check-n``^3 (box 102.4 um) runs ``--check-steps`` paper
    steps on numpy and on cupy from the same start; the relative differences of A(t) (the bead
@@ -29,16 +29,16 @@ TOLERANCE = {"float64": 1e-10, "float32": 1e-4}
 
 
 def _problem(n, dtype, backend):
-    from .benchmarks import sphere_scene
-    from .build import build
+    from phagompi.commands.bench import sphere_scene
+    from phagompi.setup.build import build
 
     return build(sphere_scene(n, "paper", dtype, backend))
 
 
 def compare_backends(n, dtype, steps=10, dt=0.01):
     """Run the same paper steps on numpy and cupy; relative differences of A(t) and fields."""
-    from .observables import Observables
-    from .timestepping import make_integrator
+    from phagompi.physics.observables import Observables
+    from phagompi.core.timesteppers import make_integrator
 
     runs = {}
     for backend in ("numpy", "cupy"):
@@ -64,8 +64,8 @@ def time_gpu_step(n, dtype, steps=20, dt=1e-3, repeat_floor=5):
     """ms per paper step on the GPU, its FFT floor, and the pool high-water mark (bytes)."""
     import cupy
 
-    from .benchmarks import count_transforms, transform_floor
-    from .timestepping import make_integrator
+    from phagompi.commands.bench import count_transforms, transform_floor
+    from phagompi.core.timesteppers import make_integrator
 
     pool = cupy.get_default_memory_pool()
     pool.free_all_blocks()
@@ -92,7 +92,7 @@ def time_gpu_step(n, dtype, steps=20, dt=1e-3, repeat_floor=5):
 
 def gpu_available():
     """None when a GPU can be used, else the one-line reason."""
-    from .backend import BackendError, get_backend
+    from phagompi.core.backend import BackendError, get_backend
 
     try:
         get_backend("cupy")
@@ -102,7 +102,7 @@ def gpu_available():
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m phagompi.gpucheck", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m phagompi.commands.gpucheck", description=__doc__.split("\n")[0])
     p.add_argument("--check-n", type=int, default=64)
     p.add_argument("--check-steps", type=int, default=10)
     p.add_argument("--sizes", type=int, nargs="+", default=[128, 256])

@@ -1,7 +1,7 @@
 """Signals that schedulers send before walltime (SIGTERM, SIGINT, SIGUSR1), caught as a flag.
 
 The handler only records the signal; the time loop agrees on it collectively after the next
-step (:meth:`phagompi.simulation.Simulation._control`), writes a checkpoint and stops with
+step (:meth:`phagompi.simulation.loop.Simulation._control`), writes a checkpoint and stops with
 exit status 4, so that no rank leaves the loop alone.
 
 Flags nest (a sweep's flag around each run's): a flag installed over another takes over a

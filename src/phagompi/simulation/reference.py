@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy
 
-from .build import build
-from .geometry import particle_shape, unit
-from .scene import SceneError
-from .static_fields import tanh_sphere
-from .timestepping import make_integrator
+from phagompi.setup.build import build
+from phagompi.physics.geometry import particle_shape, unit
+from phagompi.setup.scene import SceneError
+from phagompi.physics.static_fields import tanh_sphere
+from phagompi.core.timesteppers import make_integrator
 
 WINDOW = 5.0           # s between overlap samples
 T_MIN = 20.0           # s: no reference stops earlier

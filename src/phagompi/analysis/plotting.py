@@ -370,7 +370,7 @@ def load_snapshot(directory, time=None, index=None, max_points=192 ** 3):
 def plot_snapshot(directory, time=None, index=None, view=(25.0, -60.0), ax=None):
     """Shaded 3D picture of a snapshot: rho = 1/2 (cell), Phi = 1/2 (particles, substrate);
     returns the figure."""
-    from . import render3d
+    from phagompi.analysis import render3d
 
     t, fields, dx = load_snapshot(directory, time, index)
     fig, ax = _axes(ax, projection="3d", size=(6.0, 5.5))
@@ -384,7 +384,7 @@ def plot_snapshot(directory, time=None, index=None, view=(25.0, -60.0), ax=None)
 
 
 def _cell_centre(rho, dx):
-    from .render3d import centre_shift
+    from phagompi.analysis.render3d import centre_shift
 
     shift = centre_shift(rho > 0.5)
     rolled = numpy.roll(rho > 0.5, shift, axis=(0, 1, 2))
@@ -426,7 +426,7 @@ def sample_section(fields, dx, point, h, v, mid=None):
     """(s, w, {name: 2D array [w, s]}): the fields on the plane point + s h + w v (periodic),
     s and w at spacing dx over one box length each, centred on the projection of ``mid``
     (default ``point``)."""
-    from .render3d import trilinear
+    from phagompi.analysis.render3d import trilinear
 
     dx = numpy.asarray(dx, float)
     n = numpy.array(fields["rho"].shape)

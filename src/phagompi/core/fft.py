@@ -1,4 +1,4 @@
-"""The real-to-complex transforms behind :class:`~phagompi.grid.Grid`.
+"""The real-to-complex transforms behind :class:`~phagompi.core.grid.Grid`.
 
 Three engines with one small interface (``shape``, ``global_shape``, ``local_slice``,
 ``forward(u, out, overwrite_input)``, ``backward(u_hat, out, overwrite_input)``, ``empty``):

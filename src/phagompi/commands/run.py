@@ -19,17 +19,17 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from . import __version__
-from .build import build, make_grid
-from .checkpoint import (CheckpointError, collective_header, list_checkpoints, load_arrays,
+from phagompi import __version__
+from phagompi.setup.build import build, make_grid
+from phagompi.io.checkpoint import (CheckpointError, collective_header, list_checkpoints, load_arrays,
                          newest_valid, write_checkpoint)
-from .observables import Observables
-from .reference import a_full
-from .scene import RESUMABLE, apply_override, load_scene, resolve, to_toml
-from .signals import SignalFlag
-from .simulation import CSVWriter, Interrupted, Simulation, Unstable
-from .snapshots import SnapshotWriter
-from .timestepping import make_integrator
+from phagompi.physics.observables import Observables
+from phagompi.simulation.reference import a_full
+from phagompi.setup.scene import RESUMABLE, apply_override, load_scene, resolve, to_toml
+from phagompi.simulation.signals import SignalFlag
+from phagompi.simulation.loop import CSVWriter, Interrupted, Simulation, Unstable
+from phagompi.io.snapshots import SnapshotWriter
+from phagompi.core.timesteppers import make_integrator
 
 EXIT_UNSTABLE = 3
 EXIT_INTERRUPTED = 4

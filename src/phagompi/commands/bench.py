@@ -14,8 +14,8 @@ import time
 
 import numpy
 
-from . import comm as _comm
-from .grid import Grid
+from phagompi.core import comm as _comm
+from phagompi.core.grid import Grid
 
 
 def peak_rss_mb():
@@ -121,7 +121,7 @@ def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("penci
 
 def sphere_scene(n, scheme="paper", dtype="float64", backend="numpy", decomposition="pencil"):
     """The benchmark scene: the built-in sphere at n^3, box 102.4 um (the paper's)."""
-    from .scene import load_scene
+    from phagompi.setup.scene import load_scene
 
     return load_scene("sphere", [f"grid.n={n}", f"grid.dx={102.4 / n}", f"time.scheme={scheme}",
                                  f"numerics.dtype={dtype}", f"numerics.backend={backend}",
@@ -133,8 +133,8 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
                decomposition="pencil", repeat_floor=5):
     """Per size and dtype: median ms of one model step of the sphere scene (max over ranks),
     its FFT floor, their ratio, and the peak RSS (MB, max over ranks) of building and stepping."""
-    from .build import build
-    from .timestepping import make_integrator
+    from phagompi.setup.build import build
+    from phagompi.core.timesteppers import make_integrator
 
     comm = _comm.COMM_WORLD
     rows = []
@@ -175,11 +175,11 @@ def time_checkpoint(n, directory, repeat=3):
     import os
     from pathlib import Path
 
-    from .build import build
-    from .checkpoint import list_checkpoints, load_arrays, write_checkpoint
-    from .scene import load_scene
-    from .simulation import Simulation
-    from .timestepping import make_integrator
+    from phagompi.setup.build import build
+    from phagompi.io.checkpoint import list_checkpoints, load_arrays, write_checkpoint
+    from phagompi.setup.scene import load_scene
+    from phagompi.simulation.loop import Simulation
+    from phagompi.core.timesteppers import make_integrator
 
     comm = _comm.COMM_WORLD
     scene = load_scene("sphere", [f"grid.n={n}", f"grid.dx={102.4 / n}", "numerics.reference=none",
