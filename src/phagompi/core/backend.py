@@ -4,16 +4,21 @@ Physics and operators never import numpy or cupy directly for field arithmetic; 
 ``grid.xp`` (the array module of the grid's backend).  Two backends exist:
 
 * ``numpy`` -- CPU, any number of MPI ranks, transforms by mpi4py-fft with FFTW, element-wise
-  expressions fused by numexpr.
+  expressions run as compiled loops (numba, :mod:`.kernels.jit`), else by numexpr.
 * ``cupy``  -- one local GPU, one rank, transforms by cupy.fft (cuFFT), each element-wise
   expression compiled once into a CuPy ``ElementwiseKernel`` from the same text
   (:mod:`.expressions` translates it to CUDA C).  Fields live on the device; ``to_host`` is
   for output and checkpoints only.
+
+How element-wise expressions run (the backend's :attr:`Backend.engine`) is chosen once, when
+the backend is made (:func:`choose_engine`); :meth:`Backend.describe` says which and why, and
+every fall-back to a lesser engine is logged (logger ``phagompi.kernels``).
 """
 
 from __future__ import annotations
 
 import hashlib
+import logging
 from dataclasses import dataclass, field
 from types import ModuleType
 
@@ -36,13 +41,61 @@ class BackendError(RuntimeError):
     """The requested array backend cannot run here (missing library or device)."""
 
 
+#: the engines that evaluate element-wise expressions, best first
+ENGINES = {
+    "cuda": "CuPy ElementwiseKernels (generated CUDA C, one per expression and argument types)",
+    "numba": "compiled loops",
+    "numexpr": "numexpr's virtual machine",
+    "eval": "plain array arithmetic, one temporary per operation",
+}
+
+log = logging.getLogger("phagompi.kernels")
+_told = set()          # the fall-backs already logged (once each)
+
+
+def choose_engine(name):
+    """(engine, why) for the backend ``name``: the one choice of how element-wise expressions
+    run (cupy: CUDA kernels; numpy: compiled loops where numba is there and ``PHAGOMPI_JIT``
+    is not 0, else numexpr, else plain numpy)."""
+    if name == "cupy":
+        return "cuda", ""
+    why = jit.why_disabled()
+    if why is None:
+        return "numba", ""
+    if _numexpr is not None:
+        return "numexpr", why
+    return "eval", f"{why}, numexpr is not installed"
+
+
+def _tell(key, message, *args):
+    if key not in _told:
+        _told.add(key)
+        log.warning(message, *args)
+
+
 @dataclass(frozen=True)
 class Backend:
-    """An array module plus the host transfer it needs."""
+    """An array module plus the host transfer it needs, and the engine (:data:`ENGINES`)
+    that evaluates element-wise expressions, chosen once when the backend is made."""
 
     name: str
     xp: ModuleType
     _kernels: dict = field(default_factory=dict, compare=False, repr=False)
+    engine: str = ""
+    why: str = ""           # why not a better engine ("" where none was passed over)
+
+    def __post_init__(self):
+        if not self.engine:
+            engine, why = choose_engine(self.name)
+            object.__setattr__(self, "engine", engine)
+            object.__setattr__(self, "why", why)
+
+    def describe(self):
+        """One line: the engine, what it is, and why a better one was not taken."""
+        text = f"{self.engine} ({ENGINES[self.engine]}"
+        if self.engine == "numba":
+            text += f", cache {jit.kernel_dir()}"
+        return text + (f"; {self.why})" if self.why else ")")
 
     def to_host(self, a):
         """Return ``a`` as a numpy array (a no-op on the numpy backend)."""
@@ -53,19 +106,25 @@ class Backend:
     def evaluate(self, expr, variables, out=None):
         """Evaluate an element-wise expression of arrays and scalars in one fused pass.
 
-        numpy: numexpr when installed (one pass over memory, no temporaries), else plain numpy;
-        cupy: one generated ElementwiseKernel per expression and argument types (cached).
-        The physics writes each term once, as text.  ``out`` may be one of the inputs.
+        By :attr:`engine`: cuda, one generated ElementwiseKernel per expression and argument
+        types (cached); numba, a compiled loop, or numexpr where none applies to these
+        arguments (logged once per expression, with the reason); numexpr, one pass over memory
+        without temporaries; eval, plain numpy.  The physics writes each term once, as text
+        (:mod:`phagompi.physics.terms`).  ``out`` may be one of the inputs.
         """
-        if self.name == "cupy":
+        if self.engine == "cuda":
             kernel, names = self.kernel(expr, variables, out)
             args = [variables[n] for n in names]
             return kernel(*args) if out is None else kernel(*args, out)
-        if self.name == "numpy":
+        if self.engine == "numba":
             result = jit.evaluate(expr, variables, out)
             if result is not None:
                 return result
-        if self.name == "numpy" and _numexpr is not None:
+            names = expressions.variables(expr)
+            why = jit.why_not(names, variables, () if out is None else (out,)) or "the loop failed"
+            _tell(("numba", expr, why), "kernels: no compiled loop for %r (%s); numexpr "
+                  "evaluates it", expr, why)
+        if self.engine in ("numba", "numexpr") and _numexpr is not None:
             return _numexpr.evaluate(expr, local_dict=variables, out=out, casting="same_kind")
         result = eval(expr, {"__builtins__": {}}, dict(variables))  # noqa: S307 (our own terms)
         if out is None:

@@ -23,6 +23,13 @@ class Operators:
         kx, ky, kz = grid.k_odd
         self._ik = (1j * kx, 1j * ky, 1j * kz)
 
+    @property
+    def ik(self):
+        """``(i kx, i ky, i kz)`` of the local spectral pencil, broadcastable, the Nyquist mode
+        of each even axis zeroed: the spectral first derivatives (products of two are the
+        Hessian's components)."""
+        return self._ik
+
     # ---------------------------------------------------------------- spectral -> spectral
     def gradient_hat(self, u_hat, out=None):
         """Spectral components of grad u: ``(i kx u, i ky u, i kz u)``."""

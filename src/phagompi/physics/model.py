@@ -14,25 +14,34 @@ so one particle gives eqs. (1)-(2) exactly.  The regularisation eps_b = projecto
 max|grad Phi_b| makes n_b vanish smoothly where grad Phi_b does, instead of carrying unit
 vectors of round-off noise far from the body.
 
-The linear parts (diffusion, and -p/tau) are handed to the time integrator as constant
-coefficients; :meth:`PhagocytosisModel.nonlinear` returns the spectral coefficients of every
-other term.  The model knows nothing of the integrator.
+Each term is written once, in :mod:`phagompi.physics.terms`; this module sums the body fields
+the terms read, generates the texts of the active terms when the set of active bodies changes
+(:meth:`PhagocytosisModel.activate`), and evaluates them.  The linear parts (diffusion, and
+-p/tau) are handed to the time integrator as constant coefficients;
+:meth:`PhagocytosisModel.nonlinear` returns the spectral coefficients of every other term.
+The model knows nothing of the integrator.
 
 Cost of one right-hand side (one particle with actin, the common case): 7 backward transforms
-(rho, grad rho, p) and 4 forward ones, 4 spectral passes to feed them (a copy of rho_hat and
-of each p_hat, because FFTW's complex-to-real transform destroys its input, and i k rho_hat
-per gradient component), and 5 fused element-wise passes (the rho terms, beta Psi n.grad rho,
-and one per actin component), each written into a scratch array that its forward transform may
-then destroy.  The work arrays are allocated once per model.
+(rho, the three components of grad rho, p) and 4 forward ones (the rho terms, the three actin
+components), plus 6 backward ones for the Hessian when the surface-tension correction is on;
+7 spectral passes to feed them (a copy of rho_hat and of each p_hat, because FFTW's
+complex-to-real transform destroys its input, and i k rho_hat per gradient component); one
+reduction for delta; and the element-wise passes, each written into a work array that its
+forward transform may then destroy: one compiled loop for every term (engine numba), or
+1 + (bodies with actin sources) + 3 passes (numexpr, CUDA: the rho terms, each s_b, the three
+actin components).  The work arrays are allocated once per set of active bodies.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
-from phagompi.core.kernels.expressions import fused_sum
+from phagompi.core.kernels import expressions, jit
+from phagompi.physics import terms
 from phagompi.physics.static_fields import interface_width
 
+_log = logging.getLogger("phagompi.kernels")
 
 @dataclass
 class Body:
@@ -75,10 +84,11 @@ class PhagocytosisModel:
     """Right-hand side of eqs. (1)-(2) on one grid, for a set of static bodies.
 
     State: the list of spectral arrays ``[rho_hat]`` or ``[rho_hat, px_hat, py_hat, pz_hat]``
-    (actin is not evolved when alpha and every beta vanish).
+    (actin is not evolved when alpha and every beta vanish).  ``log``: where the one line
+    saying which engine evaluates the terms goes (default: the ``phagompi.kernels`` logger).
     """
 
-    def __init__(self, grid, ops, params: Parameters, bodies, V0):
+    def __init__(self, grid, ops, params: Parameters, bodies, V0, log=None):
         self.grid, self.ops, self.xp = grid, ops, grid.xp
         self.params = params
         self.bodies = list(bodies)
@@ -89,16 +99,21 @@ class PhagocytosisModel:
             self._prepare_body(b)
         g = 1.0 / (2.0 * interface_width(params.D_rho))  # max slope of the planar profile
         self._eps_rho = params.projector_eps * g
+        # the one choice of engine: the backend's; the fused loop where it is numba
+        self.engine = grid.backend.engine
+        self._fuse = (self.engine == "numba" and self.evolve_actin
+                      and not params.surface_tension_correction)
+        (log or _log.info)(f"kernels: {grid.backend.describe()}"
+                  + ("; the right-hand side in one fused loop" if self._fuse else ""))
         self.active = []
         self.activate(0.0)
 
     # ---------------------------------------------------------------- set-up
     def linear_coefficients(self):
         """(D, c) per state component: the linear part D Lap u - c u, treated exactly."""
-        p = self.params
-        lin = [(p.D_rho, 0.0)]
+        lin = [terms.linear_coefficients(self.params, "rho")]
         if self.evolve_actin:
-            lin += [(p.D_p, 1.0 / p.tau)] * 3
+            lin += [terms.linear_coefficients(self.params, "p")] * 3
         return lin
 
     def _prepare_body(self, b):
@@ -118,151 +133,108 @@ class PhagocytosisModel:
             raise ValueError("a body with beta > 0 cannot join a run that does not evolve actin")
 
     def activate(self, t):
-        """Switch on the bodies whose appear_time has come; rebuild the summed body fields."""
+        """Switch on the bodies whose appear_time has come; rebuild the summed body fields and
+        the expressions of the active terms."""
         active = [b for b in self.bodies if b.appear_time <= t]
         if [id(b) for b in active] == [id(b) for b in self.active] and t > 0:
             return False
         self.active = active
         adh = [b for b in active if b.kappa > 0]
-        self._adhesion = (tuple(sum(b.kappa * b.grad[i] for b in adh) for i in range(3))
-                          if adh else None)
+        adhesion = (tuple(sum(b.kappa * b.grad[i] for b in adh) for i in range(3))
+                    if adh else None)
         exc = [b for b in active if b.lam > 0]
-        self._excluded = sum(b.lam * b.Phi ** 2 for b in exc) if exc else None
+        excluded = sum(b.lam * b.Phi ** 2 for b in exc) if exc else None
         sinks = [b for b in active if b.actin_sink]
-        self._sink = sum(b.Phi ** 2 for b in sinks) if sinks and self.evolve_actin else None
+        sink = sum(b.Phi ** 2 for b in sinks) if sinks and self.evolve_actin else None
         src = [b for b in active if b.beta > 0]
         self._sources = [(b.beta * b.Psi, b.normal) for b in src]
-        self._source_total = sum(c for c, _ in self._sources) if src else None
+        source_total = sum(c for c, _ in self._sources) if src else None
+
+        # the active terms, and the texts generated from them (once per activation)
+        rho_terms = ["double_well"]
+        if self.evolve_actin and self.params.alpha > 0:
+            rho_terms.append("actin_ratcheting")
+        if adhesion is not None:
+            rho_terms.append("adhesion")
+        if excluded is not None:
+            rho_terms.append("excluded_volume")
+        p_terms = (["actin_source"] if src else []) + (["actin_sink"] if sink is not None else [])
+        self.active_terms = rho_terms + (["surface_tension_correction"]
+                                         if self.params.surface_tension_correction else [])
+        self.active_terms += p_terms
+        self._rho_text = terms.rho_expression(rho_terms)
+        self._temps, self._actin_texts = ([], [None] * 3)
+        if self.evolve_actin:
+            self._temps, self._actin_texts = terms.actin_expressions(p_terms, len(src))
+
+        # the values of the names the texts read: the work arrays and the summed body fields
+        work = self._work()
+        v = {"alpha": self.params.alpha, "delta": 0.5, "rho": work[0]}
+        v.update(zip(("gx", "gy", "gz"), work[1:4]))
+        if self.evolve_actin:
+            v.update(zip(("px", "py", "pz"), work[4:7]))
+        if adhesion is not None:
+            v.update(zip(("ax", "ay", "az"), adhesion))
+        if excluded is not None:
+            v["lamPhi2"] = excluded
+        # rho's array is free once the rho terms are done: it takes the first s_b
+        s_out = [work[0]] + work[5 + 3 * self.evolve_actin:]
+        for b, (coef, n) in enumerate(self._sources):
+            v[f"betaPsi{b}"], v[f"s{b}"] = coef, s_out[b]
+            v.update(zip((f"n{b}x", f"n{b}y", f"n{b}z"), n))
+        if source_total is not None:
+            v["betaPsi"] = source_total
+        if sink is not None:
+            v["Phi2"] = sink
+        self._variables = v
+        self._check_contract()
+        self._loop = None
+        if self._fuse:
+            self._loop = jit.FusedLoop(self._temps, [self._rho_text] + [
+                e or "0.0 * gx" for e in self._actin_texts])
         return True
 
-    # ---------------------------------------------------------------- the terms, named as in the paper
-    # Each term is written once, as an element-wise expression (evaluated fused by the backend);
-    # rho, delta, gx/gy/gz = grad rho, px/py/pz = p, ax/ay/az = sum_b kappa_b grad Phi_b,
-    # X = sum_b lambda_b Phi_b^2.
-    TERMS = {
-        "double_well": "-rho * (1 - rho) * (delta - rho)",
-        "actin_ratcheting": "-alpha * (px * gx + py * gy + pz * gz)",
-        "adhesion": "-(ax * gx + ay * gy + az * gz)",
-        "excluded_volume": "-rho * X",
-    }
+    def _check_contract(self):
+        """Every name the generated texts read has a value (the registry's contract)."""
+        local = {n for n, _ in self._temps}
+        for text in self.expressions().values():
+            missing = [n for n in expressions.variables(text)
+                       if n not in self._variables and n not in local]
+            if missing:
+                raise KeyError(f"{text!r}: no value for {', '.join(missing)}")
 
-    def _vars(self, rho=None, grad_rho=None, p=None, delta=None):
-        v = {"alpha": self.params.alpha}
-        if rho is not None:
-            v["rho"] = rho
-        if delta is not None:
-            v["delta"] = delta
-        if grad_rho is not None:
-            v.update(gx=grad_rho[0], gy=grad_rho[1], gz=grad_rho[2])
-        if p is not None:
-            v.update(px=p[0], py=p[1], pz=p[2])
-        if self._adhesion is not None:
-            v.update(ax=self._adhesion[0], ay=self._adhesion[1], az=self._adhesion[2])
-        if self._excluded is not None:
-            v["X"] = self._excluded
-        return v
+    def expressions(self):
+        """The element-wise texts :meth:`nonlinear` evaluates, by what they compute: ``rho``
+        (every element-wise rho term, summed), each temporary ``s_b``, and the actin
+        components ``px``, ``py``, ``pz`` that have a term."""
+        out = {"rho": self._rho_text}
+        out.update(self._temps)
+        out.update((n, e) for n, e in zip(("px", "py", "pz"), self._actin_texts) if e)
+        return out
 
     def rho_expression(self):
-        """The fused expression of every active rho term (what :meth:`nonlinear` evaluates)."""
-        names = ["double_well"]
-        if self.evolve_actin and self.params.alpha > 0:
-            names.append("actin_ratcheting")
-        if self._adhesion is not None:
-            names.append("adhesion")
-        if self._excluded is not None:
-            names.append("excluded_volume")
-        return fused_sum(tuple(self.TERMS[n] for n in names))
-
-    def _term(self, name, **fields):
-        return self.grid.backend.evaluate(self.TERMS[name], self._vars(**fields))
+        """The fused expression of every active element-wise rho term."""
+        return self._rho_text
 
     def volume_constraint(self, rho):
         """delta[rho] = 1/2 + mu (Int rho - V0)."""
         return 0.5 + self.params.mu * (self.grid.integral(rho) - self.V0)
 
-    def double_well(self, rho, delta):
-        """-rho (1 - rho) (delta - rho)."""
-        return self._term("double_well", rho=rho, delta=delta)
-
-    def actin_ratcheting(self, p, grad_rho):
-        """-alpha p . grad rho."""
-        return self._term("actin_ratcheting", p=p, grad_rho=grad_rho)
-
-    def adhesion(self, grad_rho):
-        """-sum_b kappa_b grad Phi_b . grad rho."""
-        return self._term("adhesion", grad_rho=grad_rho)
-
-    def excluded_volume(self, rho):
-        """-rho sum_b lambda_b Phi_b^2."""
-        return self._term("excluded_volume", rho=rho)
-
-    def surface_tension_correction(self, rho_hat, grad_rho):
-        """+D_rho c |grad rho|, c = -div(grad rho / |grad rho|), in the equivalent form
-        D_rho (n.H.n - Lap rho): H the Hessian of rho, n = grad rho / |grad rho|_eps.
-
-        The two agree wherever grad rho != 0 (c |grad rho| = n.H.n - Lap rho for a unit n);
-        this one never differentiates n, whose spectral divergence rang and blew up (measured,
-        docs/model.md).  Where |grad rho| << eps, n -> 0 and the term tends to -D_rho Lap rho.
-        """
-        g, xp, ik = self.grid, self.xp, self.ops._ik
-        mag2 = grad_rho[0] ** 2 + grad_rho[1] ** 2 + grad_rho[2] ** 2
-        inv = 1.0 / xp.sqrt(mag2 + self._eps_rho ** 2)
-        n = [gc * inv for gc in grad_rho]
-        out = None
-        for i in range(3):
-            for j in range(i, 3):
-                h = g.backward(ik[i] * ik[j] * rho_hat)
-                w = n[i] * n[j] - 1.0 if i == j else 2.0 * n[i] * n[j]
-                out = w * h if out is None else out + w * h
-        return self.params.D_rho * out
-
     def actin_source_and_sink(self, grad_rho, p):
-        """The three components of -sum_b beta_b Psi_b P_b(grad rho) - (sum_b Phi_b^2) p.
-
-        P_b(g) = g - n_b (n_b . g): with s_b = beta_b Psi_b (n_b . g), component i is
-        sum_b s_b n_b,i - B g_i - S p_i, B = sum_b beta_b Psi_b, S = sum_b Phi_b^2
-        (-p/tau is in the linear part).  One fused pass per body and per component.
-        """
-        variables, exprs = self._actin_expressions(grad_rho, p, [None] * len(self._sources))
+        """The three components of -sum_b beta_b Psi_b P_b(grad rho) - (sum_b Phi_b^2) p
+        (:data:`terms.ACTIN_SOURCE`, :data:`terms.ACTIN_SINK`; -p/tau is in the linear part),
+        in new arrays."""
+        v = dict(self._variables)
+        v.update(zip(("gx", "gy", "gz"), grad_rho))
+        v.update(zip(("px", "py", "pz"), p))
+        self._temporaries(v, [None] * len(self._temps))
         be = self.grid.backend
-        return [be.evaluate(e, variables) if e else self.grid.zeros() for e in exprs]
+        return [be.evaluate(e, v) if e else self.grid.zeros() for e in self._actin_texts]
 
-    def _actin_expressions(self, grad_rho, p, s_out):
-        """(variables, the three component expressions or None where a component vanishes);
-        computes each s_b into ``s_out[b]`` (a new array where that is None)."""
-        be = self.grid.backend
-        v = {"gx": grad_rho[0], "gy": grad_rho[1], "gz": grad_rho[2]}
-        for b, (coef, n) in enumerate(self._sources):
-            v[f"s{b}"] = be.evaluate("c * (nx * gx + ny * gy + nz * gz)",
-                                     {"c": coef, "nx": n[0], "ny": n[1], "nz": n[2], **v},
-                                     out=s_out[b])
-        return self._component_expressions(v, p)
-
-    def _component_expressions(self, v, p):
-        """The three actin component expressions in s_b (computed elsewhere), n_b, B, S."""
-        added = [[] for _ in range(3)]
-        subtracted = [[] for _ in range(3)]
-        for b, (coef, n) in enumerate(self._sources):
-            for i in range(3):
-                v[f"n{b}{i}"] = n[i]
-                added[i].append(f"s{b} * n{b}{i}")
-        if self._source_total is not None:
-            v["B"] = self._source_total
-            for i, gname in enumerate(("gx", "gy", "gz")):
-                subtracted[i].append(f"B * {gname}")
-        if self._sink is not None:
-            v["S"] = self._sink
-            for i, pname in enumerate(("px", "py", "pz")):
-                v[pname] = p[i]
-                subtracted[i].append(f"S * {pname}")
-        exprs = []
-        for i in range(3):
-            if not added[i] and not subtracted[i]:
-                exprs.append(None)
-                continue
-            text = " + ".join(added[i]) if added[i] else f"-{subtracted[i].pop(0)}"
-            exprs.append(text + "".join(f" - {t}" for t in subtracted[i]))
-        return v, exprs
+    def _temporaries(self, v, s_out):
+        """Each s_b into ``s_out[b]`` (a new array where None): one pass per body."""
+        for (name, text), s in zip(self._temps, s_out):
+            v[name] = self.grid.backend.evaluate(text, v, out=s)
 
     # ---------------------------------------------------------------- right-hand side
     def fields(self, state, buffers=None):
@@ -284,32 +256,20 @@ class PhagocytosisModel:
             work = self._buffers = [self.grid.empty() for _ in range(need)]
         return work
 
-    def _fused(self, rho, grad_rho, p, delta, scratch, out):
-        """Every physical term in one compiled pass (CPU with numba: :func:`jit.evaluate_many`),
-        the same expressions and operations as the passes below, so the same bits.  The results
-        go to scratch and to rho, gx, gy (all read before any is written).  False: not done."""
-        from phagompi.core.kernels import jit
-        if (self.grid.backend.name != "numpy" or not self.evolve_actin
-                or self.params.surface_tension_correction or not jit.enabled()):
-            return False
-        variables, exprs = self._actin_expressions_fused(grad_rho, p)
-        variables.update(self._vars(rho, grad_rho, p, delta))
-        temps = [(f"s{b}", f"c{b} * (n{b}0 * gx + n{b}1 * gy + n{b}2 * gz)")
-                 for b in range(len(self._sources))]
-        results = [self.rho_expression()] + [e or "0.0 * gx" for e in exprs]
-        targets = [scratch, rho, grad_rho[0], grad_rho[1]]
-        if not jit.evaluate_many(temps, results, variables, targets):
+    def _fused(self, scratch, out):
+        """Every element-wise term in one compiled loop (:class:`jit.FusedLoop`): the same
+        texts as the separate passes, so the same bits.  The results go to scratch and to rho,
+        gx, gy (all read before any is written).  False: not done (logged once)."""
+        v = self._variables
+        targets = [scratch, v["rho"], v["gx"], v["gy"]]
+        if not self._loop(v, targets):
+            _log.warning("kernels: the fused loop does not apply (%s); separate passes instead",
+                        self._loop.refused)
+            self._loop = None
             return False
         for i, a in enumerate(targets):
             self.grid.forward(a, out[i], overwrite_input=True)
         return True
-
-    def _actin_expressions_fused(self, grad_rho, p):
-        """As :meth:`_actin_expressions`, with each s_b left to the fused loop (coefficient c_b)."""
-        v = {"gx": grad_rho[0], "gy": grad_rho[1], "gz": grad_rho[2]}
-        for b, (coef, _) in enumerate(self._sources):
-            v[f"c{b}"] = coef
-        return self._component_expressions(v, p)
 
     def nonlinear(self, state, t):
         """Spectral coefficients of every non-linear-constant term of eqs. (1)-(2).
@@ -319,22 +279,22 @@ class PhagocytosisModel:
         work = self._work()
         rho, grad_rho, p = self.fields(state, work)
         scratch = work[4 + 3 * self.evolve_actin]
-        delta = self.volume_constraint(rho)
+        v = self._variables
+        v["delta"] = self.volume_constraint(rho)
         out = [g.empty_spectral() for _ in state]
-        if self._fused(rho, grad_rho, p, delta, scratch, out):
+        if self._loop is not None and self._fused(scratch, out):
             return out
-        g.backend.evaluate(self.rho_expression(), self._vars(rho, grad_rho, p, delta), out=scratch)
+        g.backend.evaluate(self._rho_text, v, out=scratch)
         if self.params.surface_tension_correction:
-            scratch += self.surface_tension_correction(state[0], grad_rho)
+            scratch += terms.surface_tension_correction(g, self.ops.ik, state[0], grad_rho,
+                                                        self._eps_rho, self.params.D_rho)
         g.forward(scratch, out[0], overwrite_input=True)
         if self.evolve_actin:
-            # rho is not needed any more: its array takes the first s_b
-            s_out = [rho] + work[5 + 3 * self.evolve_actin:]
-            variables, exprs = self._actin_expressions(grad_rho, p, s_out[:len(self._sources)])
-            for i, expr in enumerate(exprs):
-                if expr is None:
+            self._temporaries(v, [v[n] for n, _ in self._temps])
+            for i, text in enumerate(self._actin_texts):
+                if text is None:
                     out[1 + i][...] = 0
                     continue
-                g.backend.evaluate(expr, variables, out=scratch)
+                g.backend.evaluate(text, v, out=scratch)
                 g.forward(scratch, out[1 + i], overwrite_input=True)
         return out

@@ -18,16 +18,19 @@ from __future__ import annotations
 
 import math
 
+from phagompi.physics.terms import double_well
+
 
 def interface_width(D):
     """Width w of the planar profile 1/2 (1 - tanh(x / w)) of the Allen-Cahn term: sqrt(8 D)."""
     return math.sqrt(8.0 * D)
 
 
-def relax_indicator(grid, ops, indicator, D, mu, t_relax, dt):
+def relax_indicator(grid, ops, indicator, D, t_relax, dt):
     """Relax a 0/1 indicator (physical layout) as in appendix A; returns the smooth field.
 
-    ``mu`` is kept for the signature's sake: the volume is held exactly (module docstring)."""
+    The reaction is the cell's double well (:func:`phagompi.physics.terms.double_well`), with
+    the delta that holds the volume exactly (module docstring)."""
     xp = grid.xp
     phi = xp.asarray(indicator, dtype=grid.real_dtype)
     phi_hat = grid.forward(phi)
@@ -41,7 +44,7 @@ def relax_indicator(grid, ops, indicator, D, mu, t_relax, dt):
         w = phi * (1.0 - phi)
         denom = grid.sum(w)
         delta = grid.sum(w * phi) / denom if denom > 0 else 0.5
-        reaction = -phi * (1.0 - phi) * (delta - phi)
+        reaction = double_well(phi, delta)
         phi_hat = prop * (phi_hat + h * grid.forward(reaction))
     return grid.backward(phi_hat, phi)
 

@@ -72,11 +72,11 @@ def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static
         phi, psi = static[name]
     else:
         indicator = _indicator(grid, shape)
-        phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"],
+        phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["static_relax_time"],
                               m["static_dt"])
         psi = phi
         if p["D_psi"] is not None and p["D_psi"] != m["D_phi"]:
-            psi = relax_indicator(grid, ops, indicator, p["D_psi"], m["mu"], m["static_relax_time"],
+            psi = relax_indicator(grid, ops, indicator, p["D_psi"], m["static_relax_time"],
                                   m["static_dt"])
     return Body(name=name, kind="particle", Phi=phi, Psi=psi, kappa=p["kappa"],
                 beta=p["beta"], lam=m["lambda"], appear_time=p["appear_time"], index=index)
@@ -88,7 +88,7 @@ def make_substrate_body(scene, grid, ops, static=None):
         phi = static["substrate"][0]
     else:
         indicator = _indicator(grid, Substrate(s["height"]))
-        phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["mu"], m["static_relax_time"],
+        phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["static_relax_time"],
                               m["static_dt"])
     return Body(name="substrate", kind="substrate", Phi=phi, Psi=phi, kappa=s["kappa"], beta=s["beta"],
                 lam=s["lambda"])

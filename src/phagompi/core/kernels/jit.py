@@ -11,15 +11,17 @@ Each kernel is generated as Python source from the expression text
 (``$PHAGOMPI_CACHE/kernels``, default ``~/.cache/phagompi/kernels``) and compiled by numba
 with ``cache=True``, so later processes load it instead of compiling it (about 1 s each).
 float32/complex64 loops compute in single precision (float32 literals and scalars); they agree
-with numexpr to round-off, not bit for bit.  ``PHAGOMPI_JIT=0`` turns it off; without numba,
-for mixed precisions, shapes that differ or arrays that are not contiguous, :func:`evaluate`
-returns None and the caller uses numexpr.
+with numexpr to round-off, not bit for bit.  ``PHAGOMPI_JIT=0`` turns it off (the backend
+reads :func:`enabled` once, when it is made); for mixed precisions, shapes that differ or arrays
+that are not contiguous, :func:`evaluate` returns None (:func:`why_not` says why) and the caller
+uses numexpr.
 """
 
 from __future__ import annotations
 
 import hashlib
 import importlib.util
+import logging
 import os
 import sys
 from pathlib import Path
@@ -32,7 +34,8 @@ _DOUBLE = (numpy.dtype(numpy.float64), numpy.dtype(numpy.complex128))
 _SINGLE = (numpy.dtype(numpy.float32), numpy.dtype(numpy.complex64))
 _DTYPES = _DOUBLE + _SINGLE
 _kernels = {}
-_failed = set()
+_failed = {}          # key -> why its kernel failed (then numexpr evaluates it)
+log = logging.getLogger("phagompi.kernels")
 
 
 _HAVE_NUMBA = importlib.util.find_spec("numba") is not None   # imported on first use (0.5 s)
@@ -40,6 +43,13 @@ _HAVE_NUMBA = importlib.util.find_spec("numba") is not None   # imported on firs
 
 def enabled():
     return _HAVE_NUMBA and os.environ.get("PHAGOMPI_JIT", "1") != "0"
+
+
+def why_disabled():
+    """Why compiled loops are off (one phrase), or None where :func:`enabled`."""
+    if not _HAVE_NUMBA:
+        return "numba is not installed"
+    return None if enabled() else "PHAGOMPI_JIT=0"
 
 
 def kernel_dir():
@@ -77,9 +87,9 @@ def _precision(dtypes):
 
 
 def evaluate(expr, variables, out=None):
-    """``expr`` evaluated by a compiled loop, or None where this path does not apply."""
-    if not enabled():
-        return None
+    """``expr`` evaluated by a compiled loop, or None where this path does not apply (then
+    :func:`why_not` says why).  Whether to use compiled loops at all is the backend's choice
+    (:attr:`phagompi.core.backend.Backend.engine`), made once."""
     names = expressions.variables(expr)
     found = _classify(names, variables)
     if found is None:
@@ -99,11 +109,37 @@ def evaluate(expr, variables, out=None):
     try:
         _load(key, expr, names, arrays, single)(out, *args)
     except Exception as exc:  # a broken kernel cache or numba install: numexpr does the work
-        _failed.add(key)
-        import warnings
-        warnings.warn(f"phagompi.core.kernels.jit: {type(exc).__name__}: {exc}; using numexpr for {expr!r}")
+        _failed[key] = f"{type(exc).__name__}: {exc}"
+        log.warning("kernels: the compiled loop for %r failed (%s); numexpr evaluates it",
+                    expr, _failed[key])
         return None
     return out
+
+
+def why_not(names, variables, outs=()):
+    """Why no compiled loop applies to arrays ``variables`` (the ``names`` read) and ``outs``
+    (one line), or None where one does."""
+    for n in names:
+        v = variables[n]
+        if isinstance(v, numpy.ndarray) and v.ndim > 0:
+            if v.dtype not in _DTYPES:
+                return f"{n} is {v.dtype}"
+            if not v.flags.c_contiguous:
+                return f"{n} is not C-contiguous"
+        elif not isinstance(v, (int, float, complex, numpy.number)) or isinstance(v, bool):
+            return f"{n} is a {type(v).__name__}, neither a numpy array nor a number"
+    found = _classify(names, variables)
+    if found is None:
+        return "the arrays' shapes differ" if any(
+            isinstance(variables[n], numpy.ndarray) and variables[n].ndim > 0 for n in names) \
+            else "no array argument"
+    arrays, shape, dtypes = found
+    for o in outs:
+        if o.shape != shape or o.dtype not in _DTYPES or not o.flags.c_contiguous:
+            return f"an output of shape {o.shape}, {o.dtype}, is not a contiguous {shape} array"
+    if _precision(dtypes + [o.dtype for o in outs]) is None:
+        return "single and double precision mixed"
+    return None
 
 
 def _classify(names, variables):
@@ -129,41 +165,54 @@ def _scalar(v, single=False):
     return numpy.float32(v) if single else float(v)
 
 
+class FusedLoop:
+    """One compiled loop for several expressions, prepared once: ``temps`` (name, expr) pairs
+    computed first (per element, as locals: later expressions may use their names), then
+    ``results`` (exprs) stored into the outputs.  Every read of an element happens before any
+    write to it, so an output may be one of the inputs.  Calling it returns False (nothing
+    done) where :func:`evaluate` would not apply (:attr:`refused` then says why)."""
+
+    def __init__(self, temps, results):
+        self.temps, self.results = tuple(temps), tuple(results)
+        local = [n for n, _ in self.temps]
+        names = []
+        for e in [e for _, e in self.temps] + list(self.results):
+            names += [n for n in expressions.variables(e) if n not in names and n not in local]
+        self.names = tuple(names)
+        self.refused = None
+        self._ready = {}       # (array names, single) -> the kernel's key, built once
+
+    def __call__(self, variables, outs):
+        found = _classify(self.names, variables)
+        single = None if found is None else _precision(found[2] + [o.dtype for o in outs])
+        if found is None or single is None or any(
+                o.shape != found[1] or o.dtype not in _DTYPES or not o.flags.c_contiguous
+                for o in outs):
+            self.refused = why_not(self.names, variables, outs)
+            return False
+        arrays = found[0]
+        tag = (tuple(sorted(arrays)), single)
+        key = self._ready.get(tag) or ("many", self.temps, self.results, self.names) + tag
+        if key in _failed:
+            self.refused = _failed[key]
+            return False
+        try:       # numba compiles at the first call (or loads its cache)
+            kern = _load_many(key, self.temps, self.results, self.names, arrays, single)
+            kern(*outs, *[variables[n] if n in arrays else _scalar(variables[n], single)
+                          for n in self.names])
+        except Exception as exc:  # as in evaluate: numexpr does the work instead
+            _failed[key] = self.refused = f"{type(exc).__name__}: {exc}"
+            log.warning("kernels: the fused loop failed (%s); separate passes instead",
+                        self.refused)
+            return False
+        self._ready[tag] = key
+        return True
+
+
 def evaluate_many(temps, results, variables, outs):
-    """One compiled loop for several expressions: ``temps`` (name, expr) pairs computed first
-    (per element, as locals: later expressions may use their names), then ``results`` (exprs)
-    stored into ``outs``.  Every read of an element happens before any write to it, so an
-    output may be one of the inputs.  Returns False (nothing done) where :func:`evaluate`
-    would not apply."""
-    if not enabled():
-        return False
-    local = [n for n, _ in temps]
-    names = []
-    for _, e in temps:
-        names += [n for n in expressions.variables(e) if n not in names and n not in local]
-    for e in results:
-        names += [n for n in expressions.variables(e) if n not in names and n not in local]
-    found = _classify(names, variables)
-    if found is None:
-        return False
-    arrays, shape, dtypes = found
-    if any(o.shape != shape or o.dtype not in _DTYPES or not o.flags.c_contiguous for o in outs):
-        return False
-    single = _precision(dtypes + [o.dtype for o in outs])
-    if single is None:
-        return False
-    key = ("many", tuple(temps), tuple(results), tuple(names), tuple(sorted(arrays)), single)
-    if key in _failed:
-        return False
-    try:
-        kern = _load_many(key, temps, results, names, arrays, single)
-        kern(*outs, *[variables[n] if n in arrays else _scalar(variables[n], single) for n in names])
-    except Exception as exc:  # as in evaluate: numexpr does the work instead
-        _failed.add(key)
-        import warnings
-        warnings.warn(f"phagompi.core.kernels.jit: {type(exc).__name__}: {exc}; fused loop not used")
-        return False
-    return True
+    """:class:`FusedLoop` ``(temps, results)`` run once (True), or False where it does not
+    apply."""
+    return FusedLoop(temps, results)(variables, outs)
 
 
 def _load_many(key, temps, results, names, arrays, single):
