@@ -12,11 +12,11 @@ import numexpr
 import pytest
 
 import fakecupy
-from phagompi import expressions
+from phagompi.core.kernels import expressions
+from phagompi.physics import terms
 from phagompi.core.backend import BackendError, get_backend, kernel_source
 from phagompi.setup.build import build
 from phagompi.core.grid import Grid
-from phagompi.physics.model import PhagocytosisModel
 from phagompi.physics.observables import Observables
 from phagompi.setup.scene import load_scene
 from phagompi.core.timesteppers import ETDRK2, PaperScheme, make_integrator
@@ -53,13 +53,16 @@ def test_unsupported_syntax_is_refused(expr):
 
 
 def test_fused_sum_is_the_same_sum_bit_for_bit():
-    terms = tuple(PhagocytosisModel.TERMS.values())
-    fused = expressions.fused_sum(terms)
+    parts = tuple(terms.TERMS[n].parts[0] for n in ("double_well", "actin_ratcheting",
+                                                    "adhesion", "excluded_volume"))
+    fused = expressions.fused_sum(parts)
+    assert fused == terms.rho_expression(["double_well", "actin_ratcheting", "adhesion",
+                                          "excluded_volume"])
     assert fused.count(") - (") == 3 and ") + (" not in fused
     rng = np.random.default_rng(3)
     v = {n: rng.standard_normal(5000) for n in expressions.variables(fused)}
     v["delta"], v["alpha"] = 0.47, 4.0
-    plain = numexpr.evaluate(" + ".join(f"({t})" for t in terms), local_dict=v)
+    plain = numexpr.evaluate(" + ".join(f"({t})" for t in parts), local_dict=v)
     assert np.array_equal(numexpr.evaluate(fused, local_dict=v), plain)
 
 
@@ -69,10 +72,9 @@ def _all_expressions():
     pr = build(load_scene("sphere", SPHERE))
     m = pr.model
     g = pr.grid
-    grad, p = tuple(g.zeros() for _ in range(3)), [g.zeros() for _ in range(3)]
-    _, actin = m._actin_expressions(grad, p, [None] * len(m._sources))
-    exprs = list(m.TERMS.values()) + [m.rho_expression()] + actin
-    exprs += ["c * (nx * gx + ny * gy + nz * gz)", PaperScheme.UPDATE, ETDRK2.STAGE, ETDRK2.CORRECT]
+    exprs = [t.parts[0] for t in terms.TERMS.values() if t.parts and t.equation == "rho"]
+    exprs += list(m.expressions().values())
+    exprs += [terms.DOUBLE_WELL_WEIGHT, PaperScheme.UPDATE, ETDRK2.STAGE, ETDRK2.CORRECT]
     return exprs
 
 
@@ -238,7 +240,7 @@ def test_a_gpu_checkpoint_restarts_on_the_cpu_and_back(monkeypatch, tmp_path):
 def test_the_gpu_check_script_runs_on_the_fake(monkeypatch, capsys):
     """benchmarks/gpu_check.sh's driver end to end (tiny sizes): its checks pass and it prints
     the table."""
-    from phagompi import gpucheck
+    from phagompi.commands import gpucheck
 
     fakecupy.install(monkeypatch)
     status = gpucheck.main(["--check-n", "16", "--check-steps", "2", "--sizes", "16",
@@ -250,7 +252,7 @@ def test_the_gpu_check_script_runs_on_the_fake(monkeypatch, capsys):
 
 
 def test_the_gpu_check_refuses_cleanly_without_cupy(monkeypatch, capsys):
-    from phagompi import gpucheck
+    from phagompi.commands import gpucheck
 
     monkeypatch.setitem(sys.modules, "cupy", None)
     assert gpucheck.main([]) == 2

@@ -5,16 +5,18 @@ import numpy as np
 import numexpr
 import pytest
 
-from phagompi import expressions, jit
-from phagompi.physics.model import PhagocytosisModel
+from phagompi.core.backend import get_backend
+from phagompi.core.kernels import expressions, jit
+from phagompi.physics import terms
 from phagompi.core.timesteppers import ETDRK2, PaperScheme
 
 pytestmark = pytest.mark.skipif(not jit.enabled(), reason="numba not installed or PHAGOMPI_JIT=0")
 
+RHO_TERMS = ("double_well", "actin_ratcheting", "adhesion", "excluded_volume")
+_TEMPS, _ACTIN = terms.actin_expressions(["actin_source", "actin_sink"], 1)
 SPECTRAL = (PaperScheme.UPDATE, ETDRK2.STAGE, ETDRK2.CORRECT)
-PHYSICAL = tuple(PhagocytosisModel.TERMS.values()) + (
-    expressions.fused_sum(tuple(PhagocytosisModel.TERMS.values())),
-    "c * (nx * gx + ny * gy + nz * gz)", "s0 * n00 - B * gx - S * px",
+PHYSICAL = tuple(terms.TERMS[n].parts[0] for n in RHO_TERMS) + (
+    terms.rho_expression(RHO_TERMS), _TEMPS[0][1], _ACTIN[0], terms.DOUBLE_WELL_WEIGHT,
     "where(a > 0.5, sqrt(a) * b ** 3, exp(-b) / (1 + a ** 2))")
 SCALARS = {"alpha", "dt", "delta"}
 
@@ -48,8 +50,29 @@ def test_other_cases_fall_back(tmp_path, monkeypatch):
     assert jit.evaluate("a * b", {"a": a.astype(np.float32), "b": a}) is None       # mixed
     assert jit.evaluate("a * b", {"a": a[:, :, ::2], "b": a[:, :, ::2]}) is None   # strided
     assert jit.evaluate("a * b", {"a": a, "b": a[:4]}) is None                     # shapes differ
+    assert jit.why_not(("a", "b"), {"a": a.astype(np.float32), "b": a}) == \
+        "single and double precision mixed"
+    assert jit.why_not(("a", "b"), {"a": a[:, :, ::2], "b": a}) == "a is not C-contiguous"
+    assert jit.why_not(("a", "b"), {"a": a, "b": a[:4]}) == "the arrays' shapes differ"
+    assert jit.why_not(("a", "b"), {"a": a, "b": a}) is None
+
+
+def test_the_engine_is_chosen_once_and_each_fall_back_is_logged(monkeypatch, caplog):
+    a = np.random.default_rng(0).random((8, 8, 8))
+    be = get_backend("numpy")
+    assert be.engine == "numba" and be.describe().startswith("numba (compiled loops, cache ")
     monkeypatch.setenv("PHAGOMPI_JIT", "0")
-    assert jit.evaluate("a * b", {"a": a, "b": a}) is None
+    assert be.engine == "numba"                       # chosen when the backend was made
+    off = get_backend("numpy")
+    assert off.engine == "numexpr" and "PHAGOMPI_JIT=0" in off.describe()
+    monkeypatch.delenv("PHAGOMPI_JIT")
+    strided = {"a": a[:, :, ::2], "b": a[:, :, ::2]}
+    with caplog.at_level("WARNING", logger="phagompi.kernels"):
+        for _ in range(3):
+            got = be.evaluate("a * b + 1.25", strided)
+    assert np.array_equal(got, numexpr.evaluate("a * b + 1.25", local_dict=strided))
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 1 and "a is not C-contiguous" in lines[0] and "numexpr" in lines[0]
 
 
 def test_kernels_are_cached_on_disk(tmp_path, monkeypatch):
@@ -82,6 +105,7 @@ def test_fused_right_hand_side_is_bit_for_bit_the_unfused_one(scene, overrides, 
     fused = trajectory()
     monkeypatch.setenv("PHAGOMPI_JIT", "0")
     plain = trajectory()
+    monkeypatch.delenv("PHAGOMPI_JIT")
     assert all(np.array_equal(a, b) for a, b in zip(fused, plain))
     assert np.max(np.abs(fused[1])) > 0          # the actin source is there
 
