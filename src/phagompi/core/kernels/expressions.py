@@ -1,6 +1,6 @@
 """Element-wise expressions in numexpr syntax, and their translation to CUDA C.
 
-The physics writes each term once, as text (``PhagocytosisModel.TERMS``, the integrators'
+The physics writes each term once, as text (:mod:`phagompi.physics.terms`, the integrators'
 updates).  On the CPU numexpr evaluates that text; :func:`to_cuda` turns the same text into the
 expression of a CuPy ``ElementwiseKernel``.  The subset understood (and checked, so that an
 expression the GPU cannot run fails on the CPU too):
