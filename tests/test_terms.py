@@ -16,7 +16,8 @@ def _fields(rng, shape=(6, 5, 4), bodies=2):
     f = {"rho": rng.random(shape), "g": rng.standard_normal((3,) + shape),
          "p": rng.standard_normal((3,) + shape), "a": rng.standard_normal((3,) + shape),
          "lamPhi2": rng.random(shape), "Phi2": rng.random(shape),
-         "betaPsi_b": rng.random((bodies,) + shape), "n_b": rng.standard_normal((bodies, 3) + shape)}
+         "betaPsi_b": rng.random((bodies,) + shape),
+         "n_b": rng.standard_normal((bodies, 3) + shape)}
     v = {"rho": f["rho"], "delta": 0.43, "alpha": 3.0, "lamPhi2": f["lamPhi2"], "Phi2": f["Phi2"],
          "betaPsi": f["betaPsi_b"].sum(axis=0)}
     for k, c in enumerate("xyz"):

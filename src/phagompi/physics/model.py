@@ -103,8 +103,8 @@ class PhagocytosisModel:
         self.engine = grid.backend.engine
         self._fuse = (self.engine == "numba" and self.evolve_actin
                       and not params.surface_tension_correction)
-        (log or _log.info)(f"kernels: {grid.backend.describe()}"
-                  + ("; the right-hand side in one fused loop" if self._fuse else ""))
+        line = f"kernels: {grid.backend.describe()}"
+        (log or _log.info)(line + ("; the right-hand side in one fused loop" if self._fuse else ""))
         self.active = []
         self.activate(0.0)
 

@@ -225,7 +225,8 @@ def actin_expressions(names, bodies):
 def double_well(rho, delta):
     """The double-well reaction -rho (1 - rho) (delta - rho) by the arrays' own arithmetic
     (numpy or cupy, in the registered text's order): the static fields' relaxation."""
-    return eval(DOUBLE_WELL.parts[0], {"__builtins__": {}}, {"rho": rho, "delta": delta})  # noqa: S307
+    text = DOUBLE_WELL.parts[0]
+    return eval(text, {"__builtins__": {}}, {"rho": rho, "delta": delta})  # noqa: S307
 
 
 def surface_tension_correction(grid, ik, rho_hat, grad_rho, eps, D_rho):
