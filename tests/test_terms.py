@@ -94,3 +94,25 @@ def test_the_model_supplies_every_name_its_texts_read():
     assert set(texts) == {"rho", "s0", "s1", "px", "py", "pz"}
     for text in texts.values():
         assert all(n in m._variables for n in expressions.variables(text))
+
+
+def test_each_fall_back_of_the_engine_is_said(monkeypatch, caplog):
+    """numba missing: numexpr, said why; numexpr missing too: plain numpy, with a warning."""
+    from phagompi.core import backend
+    from phagompi.core.grid import Grid
+    from phagompi.core.kernels import jit
+    from phagompi.core.operators import Operators
+    from phagompi.physics.model import PhagocytosisModel
+
+    monkeypatch.setattr(jit, "_HAVE_NUMBA", False)
+    be = backend.get_backend("numpy")
+    assert (be.engine, be.why) == ("numexpr", "numba is not installed")
+    monkeypatch.setattr(backend, "_numexpr", None)
+    g = Grid(8, 0.5)
+    assert g.backend.engine == "eval" and "numexpr is not installed" in g.backend.describe()
+    a = np.random.default_rng(0).random((4, 4))
+    assert np.array_equal(g.backend.evaluate("a * (1 - a)", {"a": a}), a * (1 - a))
+    with caplog.at_level("INFO", logger="phagompi.kernels"):
+        PhagocytosisModel(g, Operators(g), Parameters(alpha=0.0, mu=0.0), [], V0=0.0)
+    [record] = caplog.records
+    assert record.levelname == "WARNING" and record.getMessage().startswith("kernels: eval (")

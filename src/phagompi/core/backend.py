@@ -120,10 +120,11 @@ class Backend:
             result = jit.evaluate(expr, variables, out)
             if result is not None:
                 return result
-            names = expressions.variables(expr)
-            why = jit.why_not(names, variables, () if out is None else (out,)) or "the loop failed"
-            _tell(("numba", expr, why), "kernels: no compiled loop for %r (%s); numexpr "
-                  "evaluates it", expr, why)
+            outs = () if out is None else (out,)
+            why = jit.why_not(expressions.variables(expr), variables, outs)
+            if why is not None:    # else the loop failed, and jit said so
+                _tell(("numba", expr, why), "kernels: no compiled loop for %r (%s); numexpr "
+                      "evaluates it", expr, why)
         if self.engine in ("numba", "numexpr") and _numexpr is not None:
             return _numexpr.evaluate(expr, local_dict=variables, out=out, casting="same_kind")
         result = eval(expr, {"__builtins__": {}}, dict(variables))  # noqa: S307 (our own terms)

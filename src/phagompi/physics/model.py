@@ -104,7 +104,9 @@ class PhagocytosisModel:
         self._fuse = (self.engine == "numba" and self.evolve_actin
                       and not params.surface_tension_correction)
         line = f"kernels: {grid.backend.describe()}"
-        (log or _log.info)(line + ("; the right-hand side in one fused loop" if self._fuse else ""))
+        asked = grid.backend.why in ("", "PHAGOMPI_JIT=0")   # else a library is missing: warn
+        (log or (_log.info if asked else _log.warning))(
+            line + ("; the right-hand side in one fused loop" if self._fuse else ""))
         self.active = []
         self.activate(0.0)
 
