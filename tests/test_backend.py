@@ -12,7 +12,7 @@ import numexpr
 import pytest
 
 import fakecupy
-from phagompi import expressions
+from phagompi.core.kernels import expressions
 from phagompi.core.backend import BackendError, get_backend, kernel_source
 from phagompi.setup.build import build
 from phagompi.core.grid import Grid
@@ -170,7 +170,7 @@ def _run(scene_overrides, scheme, steps, dt=0.02):
     obs = Observables(pr, {0: 1.0})
     rows, state = [], pr.state
     for k in range(steps):
-        state = integ.step(state, k * dt, pr.model.nonlinear)
+        state = integ.step(state, k * dt, pr.model.nonlinear).state
     pr.state = state
     rows.append(obs.compute(state, steps * dt))
     return pr, rows
@@ -199,10 +199,10 @@ def test_fields_stay_on_the_device_while_stepping(monkeypatch):
     scene = load_scene("sphere", SPHERE + ["numerics.backend=cupy"])
     pr = build(scene)
     integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), 0.02)
-    state = integ.step(pr.state, 0.0, pr.model.nonlinear)
+    state = integ.step(pr.state, 0.0, pr.model.nonlinear).state
     before = dict(fakecupy.TRANSFERS)
     for k in range(3):
-        state = integ.step(state, (k + 1) * 0.02, pr.model.nonlinear)
+        state = integ.step(state, (k + 1) * 0.02, pr.model.nonlinear).state
     assert fakecupy.TRANSFERS == before
 
 
@@ -217,11 +217,10 @@ def test_a_gpu_checkpoint_restarts_on_the_cpu_and_back(monkeypatch, tmp_path):
         pr = build(scene)
         integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), 0.02)
         for k in range(3):
-            pr.state = integ.step(pr.state, k * 0.02, pr.model.nonlinear)
+            pr.state = integ.step(pr.state, k * 0.02, pr.model.nonlinear).state
         runs[backend] = (pr, integ)
     gpu, integ = runs["cupy"]
-    sim = Simulation(gpu, integ, 0.06, 0.02)
-    sim.step, sim.t = 3, 0.06
+    sim = Simulation(gpu, integ, 0.06, t0=0.06, step0=3)
     path = write_checkpoint(tmp_path / "ck", sim)
     cpu = runs["numpy"][0]
     names, bodies = cpu.model.names, [b.name for b in cpu.model.bodies]
@@ -238,7 +237,7 @@ def test_a_gpu_checkpoint_restarts_on_the_cpu_and_back(monkeypatch, tmp_path):
 def test_the_gpu_check_script_runs_on_the_fake(monkeypatch, capsys):
     """benchmarks/gpu_check.sh's driver end to end (tiny sizes): its checks pass and it prints
     the table."""
-    from phagompi import gpucheck
+    from phagompi.commands import gpucheck
 
     fakecupy.install(monkeypatch)
     status = gpucheck.main(["--check-n", "16", "--check-steps", "2", "--sizes", "16",
@@ -250,7 +249,7 @@ def test_the_gpu_check_script_runs_on_the_fake(monkeypatch, capsys):
 
 
 def test_the_gpu_check_refuses_cleanly_without_cupy(monkeypatch, capsys):
-    from phagompi import gpucheck
+    from phagompi.commands import gpucheck
 
     monkeypatch.setitem(sys.modules, "cupy", None)
     assert gpucheck.main([]) == 2

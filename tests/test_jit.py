@@ -5,7 +5,7 @@ import numpy as np
 import numexpr
 import pytest
 
-from phagompi import expressions, jit
+from phagompi.core.kernels import expressions, jit
 from phagompi.physics.model import PhagocytosisModel
 from phagompi.core.timesteppers import ETDRK2, PaperScheme
 
@@ -76,7 +76,7 @@ def test_fused_right_hand_side_is_bit_for_bit_the_unfused_one(scene, overrides, 
         integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), 0.01)
         st = pr.state
         for _ in range(3):
-            st = integ.step(st, 0.0, pr.model.nonlinear)
+            st = integ.step(st, 0.0, pr.model.nonlinear).state
         return [a.copy() for a in pr.model.nonlinear(st, 0.0)]
 
     fused = trajectory()

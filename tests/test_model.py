@@ -13,7 +13,7 @@ from phagompi.physics.model import Parameters, PhagocytosisModel
 from phagompi.physics.observables import Observables
 from phagompi.core.operators import Operators
 from phagompi.setup.scene import load_scene
-from phagompi.simulation.loop import Simulation
+from phagompi.simulation.callbacks import standard_simulation
 from phagompi.physics.static_fields import interface_width, tanh_sphere
 from phagompi.core.timesteppers import make_integrator
 
@@ -24,7 +24,7 @@ def advance(model, state, scheme, dt, steps):
     integ = make_integrator(scheme, model.grid, model.linear_coefficients(), dt)
     t = 0.0
     for k in range(steps):
-        state = integ.step(state, t, model.nonlinear)
+        state = integ.step(state, t, model.nonlinear).state
         t = (k + 1) * dt
     return state
 
@@ -97,8 +97,9 @@ def run_observables(scene, comm=None, t_end=4.0):
     integ = make_integrator(scene["time"]["scheme"], problem.grid,
                             problem.model.linear_coefficients(), scene["time"]["dt"])
     obs = Observables(problem, {i: 1.0 for i in range(len(scene["particles"]))})
-    sim = Simulation(problem, integ, t_end, scene["time"]["output_every"], obs)
-    return sim.run(), problem
+    sim = standard_simulation(problem, integ, t_end, scene["time"]["output_every"], obs)
+    sim.run()
+    return sim.callback("observables").rows, problem
 
 
 def test_volume_constraint_holds_volume():

@@ -10,7 +10,8 @@ import pytest
 from phagompi.setup.build import build
 from phagompi.physics.observables import Observables
 from phagompi.setup.scene import load_scene
-from phagompi.simulation.loop import Simulation, Unstable
+from phagompi.simulation.callbacks import standard_simulation
+from phagompi.simulation.loop import Unstable
 from phagompi.core.timesteppers import make_integrator
 
 pytestmark = pytest.mark.mpi
@@ -38,8 +39,9 @@ def run(overrides, scheme, dt=0.02, tol=1e-4, t_end=2.0):
     problem = build(scene)
     integ = make_integrator(scheme, problem.grid, problem.model.linear_coefficients(), dt, tol=tol)
     obs = Observables(problem, {i: 1.0 for i in range(len(scene["particles"]))})
-    sim = Simulation(problem, integ, t_end, 0.5, obs)
-    return sim.run(), problem
+    sim = standard_simulation(problem, integ, t_end, 0.5, obs)
+    sim.run()
+    return sim.callback("observables").rows, problem
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

@@ -119,6 +119,32 @@ def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("penci
     return rows
 
 
+def time_each_step(problem, integrator, steps, step0=0, sync=None):
+    """Advance ``problem`` by ``steps`` steps (a :class:`Simulation` from step ``step0``); the
+    wall seconds of each: ranks aligned before it, the device synchronised (``sync``) after
+    it, the maximum over the ranks."""
+    from phagompi.simulation.loop import Simulation
+    from phagompi.simulation.schedules import Schedule
+
+    comm, sync = problem.grid.comm, sync or (lambda: None)
+    times, start = [], [0.0]
+
+    def begin(sim):
+        comm.Barrier()
+        start[0] = time.perf_counter()
+
+    def end(sim):
+        sync()
+        times.append(comm.allreduce(time.perf_counter() - start[0], op=_comm.MAX))
+
+    dt = integrator.dt
+    sim = Simulation(problem, integrator, (step0 + steps) * dt, t0=step0 * dt, step0=step0)
+    sim.add_callback(Schedule.steps(1), begin, name="start the clock", callsite="before_step")
+    sim.add_callback(Schedule.steps(1), end, name="stop the clock")
+    sim.run()
+    return times
+
+
 def sphere_scene(n, scheme="paper", dtype="float64", backend="numpy", decomposition="pencil"):
     """The benchmark scene: the built-in sphere at n^3, box 102.4 um (the paper's)."""
     from phagompi.setup.scene import load_scene
@@ -148,14 +174,9 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
             problem = build(scene, comm=comm, grid=grid)
             model = problem.model
             integ = make_integrator(scheme, grid, model.linear_coefficients(), 1e-3)
-            nb, nf, state = count_transforms(grid, lambda: integ.step(problem.state, 0.0,
-                                                                      model.nonlinear))
-            times = []
-            for k in range(steps):
-                comm.Barrier()
-                t0 = time.perf_counter()
-                state = integ.step(state, k * 1e-3, model.nonlinear)
-                times.append(comm.allreduce(time.perf_counter() - t0, op=_comm.MAX))
+            nb, nf, problem.state = count_transforms(
+                grid, lambda: integ.step(problem.state, 0.0, model.nonlinear).state)
+            times = time_each_step(problem, integ, steps)
             rss = comm.allreduce(peak_rss_mb(), op=_comm.MAX)
             floor = transform_floor(grid, nb, nf, repeat=repeat_floor)
             step = 1e3 * statistics.median(times)
@@ -164,7 +185,7 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
                              layout=layout, step_ms=step, min_ms=1e3 * min(times), floor_ms=floor,
                              ratio=step / floor, rss_mb=rss, backward=nb, forward=nf))
             grid.close()
-            del problem, model, integ, state, grid
+            del problem, model, integ, grid
             gc.collect()          # the next case's peak RSS must not hold this one's arrays
     return rows
 
@@ -186,11 +207,10 @@ def time_checkpoint(n, directory, repeat=3):
                                   "model.static_relax_time=0.1"])
     problem = build(scene, comm=comm)
     integ = make_integrator("paper", problem.grid, problem.model.linear_coefficients(), 1e-3)
-    sim = Simulation(problem, integ, 1e-3, 1e-3)
     directory = Path(directory)
     writes, reads = [], []
     for k in range(repeat):
-        sim.step = k
+        sim = Simulation(problem, integ, 1e-3, step0=k)
         comm.Barrier()
         t0 = time.perf_counter()
         path = write_checkpoint(directory, sim, keep=1)

@@ -39,16 +39,19 @@ def compare_backends(n, dtype, steps=10, dt=0.01):
     """Run the same paper steps on numpy and cupy; relative differences of A(t) and fields."""
     from phagompi.physics.observables import Observables
     from phagompi.core.timesteppers import make_integrator
+    from phagompi.simulation.loop import Simulation
+    from phagompi.simulation.schedules import Schedule
 
     runs = {}
     for backend in ("numpy", "cupy"):
         pr = _problem(n, dtype, backend)
         integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), dt)
         obs = Observables(pr, {0: 1.0})
-        series = [obs.compute(pr.state, 0.0)["overlap"]]
-        for k in range(steps):
-            pr.state = integ.step(pr.state, k * dt, pr.model.nonlinear)
-            series.append(obs.compute(pr.state, (k + 1) * dt)["overlap"])
+        series = []
+        sim = Simulation(pr, integ, steps * dt)
+        sim.add_callback(Schedule.steps(1), lambda s, o=obs, a=series: a.append(
+            o.compute(s.problem.state, s.t)["overlap"]), name="overlap", initial=True)
+        sim.run()
         runs[backend] = (pr, numpy.array(series))
     (cpu, a_cpu), (gpu, a_gpu) = runs["numpy"], runs["cupy"]
     a_rel = float(numpy.max(numpy.abs(a_gpu - a_cpu)) / numpy.max(numpy.abs(a_cpu)))
@@ -64,7 +67,7 @@ def time_gpu_step(n, dtype, steps=20, dt=1e-3, repeat_floor=5):
     """ms per paper step on the GPU, its FFT floor, and the pool high-water mark (bytes)."""
     import cupy
 
-    from phagompi.commands.bench import count_transforms, transform_floor
+    from phagompi.commands.bench import count_transforms, time_each_step, transform_floor
     from phagompi.core.timesteppers import make_integrator
 
     pool = cupy.get_default_memory_pool()
@@ -72,18 +75,11 @@ def time_gpu_step(n, dtype, steps=20, dt=1e-3, repeat_floor=5):
     device = cupy.cuda.Device()
     pr = _problem(n, dtype, "cupy")
     integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), dt)
-    nb, nf, state = count_transforms(pr.grid, lambda: integ.step(pr.state, 0.0, pr.model.nonlinear))
-    pr.state = None
-    state = integ.step(state, dt, pr.model.nonlinear)
-    device.synchronize()
-    times = []
-    for k in range(steps):
-        t0 = time.perf_counter()
-        state = integ.step(state, (k + 2) * dt, pr.model.nonlinear)
-        device.synchronize()
-        times.append(time.perf_counter() - t0)
+    nb, nf, pr.state = count_transforms(pr.grid, lambda: integ.step(pr.state, 0.0,
+                                                                     pr.model.nonlinear).state)
+    times = time_each_step(pr, integ, steps + 1, step0=1, sync=device.synchronize)[1:]
     peak = pool.total_bytes()
-    del state
+    pr.state = None
     floor = transform_floor(pr.grid, nb, nf, repeat=repeat_floor, sync=device.synchronize)
     step = 1e3 * statistics.median(times)
     return dict(n=n, dtype=dtype, step_ms=step, floor_ms=floor, ratio=step / floor,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
 import signal
 import time
@@ -27,9 +28,11 @@ from phagompi.physics.observables import Observables
 from phagompi.simulation.reference import a_full
 from phagompi.setup.scene import RESUMABLE, apply_override, load_scene, resolve, to_toml
 from phagompi.simulation.signals import SignalFlag
-from phagompi.simulation.loop import CSVWriter, Interrupted, Simulation, Unstable
+from phagompi.simulation.callbacks import CSVWriter, add_standard_callbacks
+from phagompi.simulation.loop import Interrupted, Simulation, Unstable
+from phagompi.simulation.schedules import Schedule, stride
 from phagompi.io.snapshots import SnapshotWriter
-from phagompi.core.timesteppers import make_integrator
+from phagompi.core.timesteppers import SCHEMES, make_integrator
 
 EXIT_UNSTABLE = 3
 EXIT_INTERRUPTED = 4
@@ -171,73 +174,149 @@ def _status(out, comm, word):
         (out / "run.status").write_text(word + "\n")
 
 
-def _execute(problem, out, full, log, header=None):
+def check_schedules(scene):
+    """Refuse, before any heavy work, a fixed-dt run whose t_end or output intervals are not
+    multiples of time.dt (one line naming the key)."""
+    t, o = scene["time"], scene["output"]
+    if SCHEMES[t["scheme"]].adaptive:
+        return
+    stride(t["t_end"], t["dt"], "time.t_end")
+    for key, every in (("time.output_every", t["output_every"]),
+                       ("time.progress_every", t["progress_every"]),
+                       ("output.snapshot_every", o["snapshot_every"]),
+                       ("output.checkpoint_every", o["checkpoint_every"])):
+        if every > 0:
+            stride(every, t["dt"], key)
+
+
+def a_text(row):
+    """``A = 0.1234`` where A is defined, else the overlap (no reference: A_full unknown)."""
+    if math.isfinite(row["A"]):
+        return f"A = {row['A']:.4f}"
+    return f"overlap = {row['overlap']:.4g} um^3 (A: no reference)"
+
+
+class Progress:
+    """Action: one progress line from the current observables row: t, A (or the overlap), P,
+    V, the step rate and the ETA (fixed dt) or dt and the rejections (adaptive)."""
+
+    def __init__(self, output):
+        self.output = output
+
+    def __call__(self, sim):
+        row = self.output.latest(sim)
+        el = time.perf_counter() - sim.wall_start
+        rate = (sim.step - sim.step_start) / el if el > 0 else float("nan")
+        head = f"t = {sim.t:8.3f} s  {a_text(row)}  P = {row['P']:.4f}  V = {row['volume']:.1f}  "
+        if sim.adaptive:
+            sim.log(head + f"dt = {sim.integrator.dt_next:.3g}  {rate:6.1f} steps/s  "
+                           f"{sim.rejections} rejected")
+        else:
+            eta = (sim.steps_total - sim.step) / rate if rate > 0 else float("nan")
+            sim.log(head + f"{rate:6.1f} steps/s  ETA {eta:6.0f} s")
+
+
+class Checkpointer:
+    """Action: a checkpoint of the run in ``out`` (see :mod:`phagompi.io.checkpoint`), with
+    what a resume needs besides the fields: A_full, the rows of observables.csv to keep, the
+    snapshot count and the step-size controller's next dt."""
+
+    def __init__(self, out, keep, full, output, snapshots):
+        self.out, self.keep, self.full = out, keep, full
+        self.output, self.snapshots = output, snapshots
+        self.kill_at = int(os.environ.get("PHAGOMPI_TEST_SIGKILL_IN_CHECKPOINT", "0"))
+        self.written = 0
+
+    def __call__(self, sim):
+        self.written += 1
+        hook = None
+        if self.kill_at and self.written == self.kill_at:
+            hook = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731 (test only)
+        extra = {"a_full": json.dumps({str(k): v for k, v in self.full.items()}),
+                 "snapshots": self.snapshots.index if self.snapshots is not None else 0}
+        if sim.adaptive:
+            extra["dt_next"] = sim.integrator.dt_next      # the step-size controller's state
+        path = write_checkpoint(self.out / "checkpoints", sim, keep=self.keep, kill_hook=hook,
+                                extra_attrs=extra, observables_rows=self.output.rows_kept)
+        if sim.final and not sim.trigger.startswith("signal"):
+            sim.log(f"checkpoint {path} (end of run, t = {sim.t:g} s)")
+        else:
+            sim.log(f"checkpoint {path} ({sim.trigger}, t = {sim.t:g} s, step {sim.step})")
+        return path
+
+
+def make_simulation(problem, out, full, log, header=None, signals=None):
+    """The Simulation of a run in ``out``, every output attached as a callback.
+
+    The integrator is the scene's ``time.scheme``; the callbacks, in order: the finite check,
+    observables.csv (``time.output_every``, with the rho-range check), progress lines
+    (``time.progress_every``), snapshots (``output.snapshot_every``, from t = 0), checkpoints
+    (``output.checkpoint_every``, ``output.checkpoint_wall``, at the end and on a signal) and the
+    presentation of particles.  ``header``: the checkpoint a resume starts from."""
     comm = problem.grid.comm
     scene = problem.scene
     t, o = scene["time"], scene["output"]
+    check_schedules(scene)
     integ = make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
                             tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
-    if header is not None and "dt_next" in header and getattr(integ, "adaptive", False):
-        integ.dt_next = float(header["dt_next"])
+    start = {}
+    if header is not None:
+        start = dict(t0=float(header["t"]), step0=int(header["step"]))
+        if "dt_next" in header and integ.adaptive:
+            integ.dt_next = float(header["dt_next"])
+    sim = Simulation(problem, integ, t["t_end"], log=log, signals=signals, **start)
     obs = Observables(problem, full)
     keep_rows = int(header["observables_rows"]) if header is not None else None
-    writer = CSVWriter(out / "observables.csv", obs.columns + ["step"], comm, keep_rows=keep_rows)
-    sim = Simulation(problem, integ, t["t_end"], t["output_every"], obs, [writer],
-                     progress_every=t["progress_every"], log=log)
-    snap_index = 0
-    if header is not None:
-        sim.step, sim.t = int(header["step"]), float(header["t"])
-        sim.rows_written = keep_rows
-        snap_index = int(header.get("snapshots", 0))
+    output = add_standard_callbacks(sim, t["output_every"], obs, rows_kept=keep_rows or 0)
+    sim.add_callback(Schedule.time(t["progress_every"], key="time.progress_every", land=False),
+                     Progress(output), name="progress", final=True)
+    snapshots = None
     if o["snapshot_every"] > 0:
-        sim.snapshots = SnapshotWriter(out, problem, o["snapshot_every"], start_index=0)
-        sim.snapshots.resume(snap_index)
-        sim.snapshot_stride = max(1, int(round(o["snapshot_every"] / t["dt"])))
-    kill_at = int(os.environ.get("PHAGOMPI_TEST_SIGKILL_IN_CHECKPOINT", "0"))
-    written = [0]
+        snapshots = SnapshotWriter(out, problem, o["snapshot_every"])
+        snapshots.resume(int(header.get("snapshots", 0)) if header is not None else 0)
+        sim.add_callback(Schedule.time(o["snapshot_every"], key="output.snapshot_every"),
+                         snapshots, name="snapshots", initial=True)
+    ckpt = Checkpointer(out, o["checkpoint_keep"], full, output, snapshots)
+    every = o["checkpoint_every"]
+    sim.add_callback(Schedule.time(every, key="output.checkpoint_every") if every > 0 else None,
+                     ckpt, name="output.checkpoint_every", final=True, on_signal=True)
+    if o["checkpoint_wall"] > 0:
+        sim.add_callback(Schedule.wall(o["checkpoint_wall"], key="output.checkpoint_wall"), ckpt,
+                         name="wall-clock interval")
+    output.writers.append(CSVWriter(out / "observables.csv", obs.columns + ["step"], comm,
+                                    keep_rows=keep_rows))
+    return sim
 
-    def checkpointer(s):
-        written[0] += 1
-        hook = None
-        if kill_at and written[0] == kill_at:
-            hook = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731 (test only)
-        extra = {"a_full": json.dumps({str(k): v for k, v in full.items()}),
-                 "snapshots": sim.snapshots.index if sim.snapshots is not None else 0}
-        if getattr(s.integrator, "adaptive", False):
-            extra["dt_next"] = s.integrator.dt_next      # the step-size controller's state
-        return write_checkpoint(out / "checkpoints", s, keep=o["checkpoint_keep"],
-                                kill_hook=hook, extra_attrs=extra)
 
-    sim.checkpointer = checkpointer
-    sim.checkpoint_stride = (max(1, int(round(o["checkpoint_every"] / t["dt"])))
-                             if o["checkpoint_every"] > 0 else None)
-    sim.checkpoint_wall = 60.0 * o["checkpoint_wall"] if o["checkpoint_wall"] > 0 else None
-    sim.checkpoint_every = o["checkpoint_every"] if o["checkpoint_every"] > 0 else None
-    if sim.t >= t["t_end"] - 1e-9 * max(1.0, t["t_end"]):
-        log(f"nothing to do: the run is at t = {sim.t:g} s, time.t_end = {t['t_end']:g} s")
-        writer.close()
+def _execute(problem, out, full, log, header=None):
+    t = problem.scene["time"]
+    t0 = float(header["t"]) if header is not None else 0.0
+    if t0 >= t["t_end"] - 1e-9 * max(1.0, t["t_end"]):
+        log(f"nothing to do: the run is at t = {t0:g} s, time.t_end = {t['t_end']:g} s")
         return 0
+    comm = problem.grid.comm
     flag = SignalFlag().install()
-    sim.signals = flag
-    wall0 = time.perf_counter()
-    _status(out, comm, "running")
     try:
-        rows = sim.run()
+        sim = make_simulation(problem, out, full, log, header, signals=flag)
+        wall0 = time.perf_counter()
+        _status(out, comm, "running")
+        sim.run()
     except Unstable as exc:
         log(f"phagompi: stopped: {exc}")
         _status(out, comm, "unstable")
         return EXIT_UNSTABLE
     except Interrupted as exc:
-        log(f"phagompi: {exc}")
+        log(f"phagompi: {exc}; resume with: phagompi resume {out}")
         _status(out, comm, "interrupted")
         return EXIT_INTERRUPTED
     finally:
         flag.restore()
     _status(out, comm, "done")
     wall = time.perf_counter() - wall0
+    rows = sim.callback("observables").rows
     last = rows[-1] if rows else {"t": sim.t, "A": float("nan"), "P": float("nan"),
-                                  "volume": float("nan")}
-    log(f"done: t = {last['t']:g} s, A = {last['A']:.4f}, P = {last['P']:.4f}, volume "
+                                  "volume": float("nan"), "overlap": float("nan")}
+    log(f"done: t = {last['t']:g} s, {a_text(last)}, P = {last['P']:.4f}, volume "
         f"{last['volume']:.1f} ({100 * (last['volume'] / problem.model.V0 - 1):+.2f} % of V0), "
         f"{sim.step} steps, {sim.rhs_evaluations} RHS evaluations, {wall:.1f} s wall; "
         f"observables in {out / 'observables.csv'}")

@@ -21,7 +21,8 @@ from phagompi.setup.build import build
 from phagompi.physics.observables import Observables
 from phagompi.simulation.reference import a_full
 from phagompi.setup.scene import load_scene
-from phagompi.simulation.loop import Simulation, Unstable
+from phagompi.simulation.callbacks import standard_simulation
+from phagompi.simulation.loop import Unstable
 from phagompi.core.timesteppers import make_integrator
 
 GRIDS = {0.8: 40, 0.4: 80}
@@ -53,14 +54,15 @@ def run_case(scene, scheme, dt=None, tol=None, full=None, comm=None):
     integ = make_integrator(scheme, problem.grid, problem.model.linear_coefficients(), dt0,
                             tol=tol if tol is not None else 1e-4, dt_max=1.0)
     obs = Observables(problem, full or {})
-    sim = Simulation(problem, integ, scene["time"]["t_end"], 0.1, obs)
+    sim = standard_simulation(problem, integ, scene["time"]["t_end"], 0.1, obs)
     comm.Barrier()
     t0 = time.perf_counter()
     status = "ok"
     try:
-        rows = sim.run()
+        sim.run()
     except Unstable as exc:
-        rows, status = sim.rows, f"unstable: {exc}"
+        status = f"unstable: {exc}"
+    rows = sim.callback("observables").rows
     wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     return dict(scheme=scheme, dt=dt, tol=tol, wall=wall, steps=sim.step,
                 rhs=sim.rhs_evaluations, rejected=sim.rejections, status=status,

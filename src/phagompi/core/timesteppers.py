@@ -1,8 +1,8 @@
 """Time integrators for du/dt = L u + N(u, t) with L diagonal in Fourier space.
 
 The integrator knows only, per state component, the constant linear coefficient
-``L(k) = -D |k|^2 - c`` and a callable ``N(state, t)`` returning spectral arrays; it knows
-neither the geometry nor the biology.
+``L(k) = -D |k|^2 - c`` (given as the pair ``(D, c)``) and a callable ``N(state, t)`` returning
+spectral arrays; it knows neither the geometry nor the biology.
 
 * ``paper``  -- the operator-split scheme of the paper's appendix A as we read it: an explicit
   Euler step of every non-linear term followed by the exact linear (diffusion) step,
@@ -11,9 +11,29 @@ neither the geometry nor the biology.
   part exact, the rest second order.
 * ``adaptive`` -- ETDRK2 with an embedded ETD-Euler error estimate and step-size control to
   ``time.tol``.
+
+One interface for all: ``integrator.step(state, t, N, dt=None)`` returns a :class:`StepResult`
+``(state, error, accepted)``.  A fixed-step scheme always accepts (``error`` is nan: it makes no
+estimate); the adaptive one returns the old state when it rejects the step and proposes the
+next step size in ``dt_next`` either way.  A scheme is a class with its stages written as fused
+element-wise update texts (``STAGE``, ``CORRECT``, ...), evaluated by ``grid.backend.evaluate``
+(a numba loop, numexpr or a CUDA kernel), and ``_make(z)``, the factors of ``z = L dt`` it
+needs; :meth:`Integrator.set_dt` caches them for the last few step sizes.
 """
 
 from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+
+class StepResult(NamedTuple):
+    """What one call of :meth:`Integrator.step` gives: the new state (the old one when the
+    step was rejected), the error estimate (nan for a scheme without one) and the verdict."""
+
+    state: list
+    error: float = math.nan
+    accepted: bool = True
 
 
 def _phi_functions(xp, z):
@@ -26,30 +46,55 @@ def _phi_functions(xp, z):
     return phi1, phi2
 
 
-class Integrator:
-    """Base: caches the exponential factors for one dt and one set of linear coefficients."""
+FACTOR_CACHE = 4   # step sizes whose factors are kept (an adaptive run revisits a few)
 
+
+class Integrator:
+    """Base: caches the exponential factors of each linear coefficient for a few step sizes.
+
+    Subclasses set ``name``, ``order``, ``stages`` (right-hand sides per step), their update
+    texts, ``_make(z)`` and ``_advance(state, t, N)`` (one step of size ``self.dt``)."""
+
+    name = "base"
     order = 1
     stages = 1
+    adaptive = False
 
     def __init__(self, grid, linear, dt):
         self.grid, self.xp = grid, grid.xp
         self.linear = list(linear)
+        self._cache = {}
+        self.dt = None
         self.set_dt(dt)
+        self.dt_next = self.dt     # the step the next call takes by default
 
     def set_dt(self, dt):
+        """Use step size ``dt`` (its factors computed once, kept for FACTOR_CACHE sizes)."""
         self.dt = float(dt)
-        self._factors = {}
-        for coef in set(self.linear):
-            D, c = coef
-            z = (-D * self.grid.k2 - c) * self.dt
-            self._factors[coef] = self._make(z)
+        factors = self._cache.get(self.dt)
+        if factors is None:
+            if len(self._cache) >= FACTOR_CACHE:
+                self._cache.pop(next(iter(self._cache)))
+            k2 = self.grid.k2
+            factors = {coef: self._make((-coef[0] * k2 - coef[1]) * self.dt)
+                       for coef in set(self.linear)}
+            self._cache[self.dt] = factors
+        self._factors = factors
 
     def _make(self, z):
         return (self.xp.exp(z),)
 
     def factors(self, i):
         return self._factors[self.linear[i]]
+
+    def step(self, state, t, nonlinear, dt=None):
+        """One step from ``state`` at ``t`` (of ``dt``, default ``dt_next``): a StepResult."""
+        if dt is not None and float(dt) != self.dt:
+            self.set_dt(dt)
+        return StepResult(self._advance(state, t, nonlinear))
+
+    def _advance(self, state, t, nonlinear):
+        raise NotImplementedError
 
 
 class PaperScheme(Integrator):
@@ -58,7 +103,7 @@ class PaperScheme(Integrator):
     name = "paper"
     UPDATE = "E * (u + dt * nu)"
 
-    def step(self, state, t, nonlinear):
+    def _advance(self, state, t, nonlinear):
         n = nonlinear(state, t)
         ev = self.grid.backend.evaluate
         return [ev(self.UPDATE, {"E": self.factors(i)[0], "u": u, "dt": self.dt, "nu": nu}, out=nu)
@@ -78,65 +123,56 @@ class ETDRK2(Integrator):
         phi1, phi2 = _phi_functions(self.xp, z)
         return (self.xp.exp(z), phi1, phi2)
 
-    def step(self, state, t, nonlinear):
+    def _stages(self, state, t, nonlinear):
+        """(a, N(u), N(a)): the predictor and both right-hand sides."""
         dt, ev = self.dt, self.grid.backend.evaluate
         n0 = nonlinear(state, t)
         a = []
         for i, (u, nu) in enumerate(zip(state, n0)):
             e, phi1, _ = self.factors(i)
             a.append(ev(self.STAGE, {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}))
-        n1 = nonlinear(a, t + dt)
-        return [ev(self.CORRECT, {"ai": ai, "dt": dt, "phi2": self.factors(i)[2],
-                                  "n1i": n1i, "n0i": n0i}, out=n1i)
-                for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
+        return a, n0, nonlinear(a, t + dt)
+
+    def _correct(self, i, ai, n0i, n1i):
+        return self.grid.backend.evaluate(self.CORRECT, {"ai": ai, "dt": self.dt,
+                                                         "phi2": self.factors(i)[2],
+                                                         "n1i": n1i, "n0i": n0i}, out=n1i)
+
+    def _advance(self, state, t, nonlinear):
+        a, n0, n1 = self._stages(state, t, nonlinear)
+        return [self._correct(i, ai, n0i, n1i) for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
 
 
 class AdaptiveETDRK2(ETDRK2):
     """ETDRK2 with its embedded first-order (ETD Euler) solution as error estimate.
 
-    The difference of the two is ``E = dt phi2 (N(a) - N(u))``, available at no extra cost.
-    The error of a step is ``max_i RMS(E_i) / RMS(rho)`` over the fields (RMS over the box,
-    by Parseval); a step is accepted when it is <= ``tol``.  The next step is
-    ``dt * clip(0.9 (tol/err)^(1/2), 0.2, 1.5)`` (no growth right after a rejection), at most
-    ``dt_max``.  The phi-functions of the last few step sizes are cached.
+    The difference of the two is ``E = dt phi2 (N(a) - N(u))`` (``ERROR``), available at no
+    extra right-hand side.  The error of a step is ``max_i RMS(E_i) / RMS(rho)`` over the
+    fields (RMS over the box, by Parseval); a step is accepted when it is <= ``tol``.  The next
+    step is ``dt * clip(0.9 (tol/err)^(1/2), 0.2, 1.5)`` (no growth right after a rejection),
+    at most ``dt_max``.
     """
 
     name = "adaptive"
     adaptive = True
+    ERROR = "dt * phi2 * (n1i - n0i)"
 
     def __init__(self, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8):
         self.tol, self.dt_max, self.dt_min = float(tol), float(dt_max), float(dt_min)
-        self._cache = {}
         super().__init__(grid, linear, dt)
-        self.dt_next = float(dt)
         self.accepted = self.rejected = 0
         self._just_rejected = False
 
-    def set_dt(self, dt):
-        self.dt = float(dt)
-        key = self.dt
-        if key not in self._cache:
-            if len(self._cache) >= 4:
-                self._cache.pop(next(iter(self._cache)))
-            self._cache[key] = {coef: self._make((-coef[0] * self.grid.k2 - coef[1]) * self.dt)
-                                for coef in set(self.linear)}
-        self._factors = self._cache[key]
-
-    def try_step(self, state, t, nonlinear, dt):
-        """One trial step of size dt: (new state, error / tol... , accepted)."""
-        self.set_dt(dt)
-        g = self.grid
-        n0 = nonlinear(state, t)
-        a = []
-        for i, (u, nu) in enumerate(zip(state, n0)):
-            e, phi1, _ = self.factors(i)
-            a.append(e * u + dt * phi1 * nu)
-        n1 = nonlinear(a, t + dt)
+    def step(self, state, t, nonlinear, dt=None):
+        """One trial step of ``dt`` (default ``dt_next``); sets ``dt_next`` from its error."""
+        self.set_dt(self.dt_next if dt is None else dt)
+        dt, g, ev = self.dt, self.grid, self.grid.backend.evaluate
+        a, n0, n1 = self._stages(state, t, nonlinear)
         new, err2 = [], 0.0
         for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1)):
-            corr = dt * self.factors(i)[2] * (n1i - n0i)
-            new.append(ai + corr)
-            err2 = max(err2, g.spectral_sum_squares(corr))
+            diff = ev(self.ERROR, {"dt": dt, "phi2": self.factors(i)[2], "n1i": n1i, "n0i": n0i})
+            err2 = max(err2, g.spectral_sum_squares(diff))
+            new.append(self._correct(i, ai, n0i, n1i))
         scale = max(g.spectral_sum_squares(state[0]), 1e-300)
         err = (err2 / scale) ** 0.5
         ratio = err / self.tol
@@ -147,11 +183,11 @@ class AdaptiveETDRK2(ETDRK2):
             self._just_rejected = False
             self.dt_next = min(self.dt_max, dt * fac)
             self.accepted += 1
-            return new, err, True
+            return StepResult(new, err, True)
         self._just_rejected = True
         self.dt_next = dt * min(fac, 0.9)
         self.rejected += 1
-        return state, err, False
+        return StepResult(state, err, False)
 
 
 FAC_MAX = 1.5   # growth cap: near the explicit stability limit larger caps were rejected often
@@ -164,6 +200,6 @@ def make_integrator(name, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8):
         cls = SCHEMES[name]
     except KeyError:
         raise ValueError(f"time.scheme = {name!r}: allowed values are {', '.join(SCHEMES)}") from None
-    if cls is AdaptiveETDRK2:
+    if cls.adaptive:
         return cls(grid, linear, dt, tol=tol, dt_max=dt_max, dt_min=dt_min)
     return cls(grid, linear, dt)

@@ -4,8 +4,9 @@ One file per checkpoint, ``OUT/checkpoints/ckpt_<step>.h5``, written collectivel
 ``mpio`` driver (no gather).  It holds the *global* arrays, so a checkpoint written on N ranks
 restarts on M:
 
-* ``/state/<name>``: the spectral coefficients of every evolving field (rho, px, py, pz), the
-  exact integrator state (both schemes are one-step, so nothing else is carried);
+* ``/state/<name>``: the spectral coefficients of every evolving field (rho, px, py, pz): with
+  the attributes, the exact integrator state (every scheme is one-step; the adaptive one's
+  step-size controller adds its next step, ``dt_next``, given by the caller in ``extra_attrs``);
 * ``/static/<body>/Phi`` and ``Psi`` (real space): the static fields exactly as used;
 * attributes: t, step, dt, V0, the resolved scene (JSON), code and format version, the rank
   count and decomposition of the writer, and ``observables_rows``: how many data rows of
@@ -116,8 +117,11 @@ def _read_distributed(f, name, grid, slices, path):
     return grid.backend.from_host(block)
 
 
-def write_checkpoint(directory, sim, keep=2, scene=None, kill_hook=None, extra_attrs=None):
-    """Write the state of ``sim`` collectively; returns the final path."""
+def write_checkpoint(directory, sim, keep=2, scene=None, kill_hook=None, extra_attrs=None,
+                     observables_rows=0):
+    """Write the state of ``sim`` (a :class:`~phagompi.simulation.loop.Simulation`: its
+    ``problem``, ``grid``, ``t``, ``step`` and ``integrator``) collectively; returns the final
+    path.  ``observables_rows``: the data rows of observables.csv a resume keeps."""
     pr, grid = sim.problem, sim.grid
     comm = grid.comm
     directory = Path(directory)
@@ -139,7 +143,7 @@ def write_checkpoint(directory, sim, keep=2, scene=None, kill_hook=None, extra_a
         a["ranks"] = comm.Get_size()
         a["decomposition"] = str(grid.decomposition)
         a["dtype"] = grid.dtype_name
-        a["observables_rows"] = sim.rows_written
+        a["observables_rows"] = int(observables_rows)
         a["scene"] = json.dumps(_jsonable(scene), sort_keys=True)
         a["fields"] = json.dumps(pr.model.names)
         a["bodies"] = json.dumps([b.name for b in pr.model.bodies])

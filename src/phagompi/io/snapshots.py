@@ -49,7 +49,8 @@ class SnapshotWriter:
         self.grid.comm.Barrier()
 
     def resume(self, index):
-        """Continue after snapshot ``index``: keep snapshots 1..index, drop later ones."""
+        """Continue after snapshot ``index``: keep snapshots 1..index, drop later ones (a new
+        run, index 0, drops them all; its first snapshot, 1, is the state at t = 0)."""
         self.index = index
         self.times = []
         if self.grid.rank == 0:
@@ -82,6 +83,10 @@ class SnapshotWriter:
         if g.physical is g.real:
             return a
         return g.backward_real(g.forward(a))
+
+    def __call__(self, sim):
+        """The time loop's action: a snapshot of the current state."""
+        self.write(sim.t)
 
     def write(self, t):
         g, pr = self.grid, self.problem

@@ -88,3 +88,14 @@ class Observables:
             sub = next(b for b in model.bodies if b.kind == "substrate")
             row["contact_substrate"] = g.integral(sub.Phi * rho)
         return row
+
+
+RHO_RANGE = (-0.5, 1.5)   # rho beyond this is no longer a phase field: the step is unstable
+
+
+def rho_out_of_range(row):
+    """None, or ("rho", what is wrong) when the row's rho left RHO_RANGE (a blown-up run)."""
+    lo, hi = RHO_RANGE
+    if lo <= row["rho_min"] and row["rho_max"] <= hi:
+        return None
+    return ("rho", f"rho left [{lo:g}, {hi:g}] (min {row['rho_min']:.3g}, max {row['rho_max']:.3g})")

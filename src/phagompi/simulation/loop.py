@@ -1,22 +1,44 @@
-"""A run: the time loop, output writers, progress, and the stop on instability.
+"""The time loop: a :class:`Simulation` advances a problem to ``t_end`` and calls (schedule,
+action) callbacks; it knows neither the physics nor the outputs.
 
-The :class:`Simulation` advances a :class:`~phagompi.setup.build.Problem` with an integrator to
-``t_end`` (fixed dt; the step count sets the time, so output times are exact multiples), writes
-one observables row every ``output_every`` (flushed at once: a killed run keeps every row it
-wrote), presents particles at their appear_time, and stops on every rank with
-:class:`Unstable` when a field becomes non-finite or leaves its physical range.
+Usage::
+
+    sim = Simulation(problem, integrator, t_end, log=print)
+    sim.add_callback(Schedule.steps(1), check_finite, name="finite check")
+    sim.add_callback(Schedule.time(0.5, key="time.output_every"), writer, name="observables",
+                     initial=True, final=True)
+    sim.run()
+
+``problem`` holds ``state`` (the spectral fields, replaced after every step), ``model``
+(``nonlinear(state, t)``, the right-hand side N) and ``grid`` (its ``comm``).  With a fixed dt
+the step count sets the time (``t = step dt``, so scheduled times are exact multiples; t_end
+must be a multiple of dt); with an adaptive integrator the steps land exactly on every time a
+callback's schedule names (outputs, snapshots, checkpoints, particle appear times) and on
+t_end; a rejected step is retried with the integrator's smaller ``dt_next`` and logged.
+
+An action is a callable ``action(sim)``.  After each step the loop fires, in the order they
+were added, every after-step callback whose schedule is due; an action attached with several
+schedules runs once per step.  ``sim.trigger`` tells the action why it runs: the callback's
+name, ``"initial"``, ``"end of run"`` or ``"signal SIGTERM"``.  Callbacks with
+``callsite="before_step"`` are checked before every step instead (and at the start, also of a
+resumed run).  ``initial=True``: also at the start of a fresh run (step 0); ``final=True``:
+also after the last step even off its schedule; ``on_signal=True``: also when a signal stops
+the run.  A signal (``signals``, see :mod:`phagompi.simulation.signals`) and the wall-clock
+schedules are decided collectively after each step, in one reduction, so that no rank leaves
+the loop alone; after a signal the loop fires the on-signal callbacks and raises
+:class:`Interrupted`.  An action may raise :class:`Unstable` (``sim.unstable(field, what)``
+writes the message) or call :meth:`Simulation.stop`.  At the end (normal, interrupted or
+unstable) every action with a ``close()`` method is closed.
 """
 
 from __future__ import annotations
 
-import csv
 import math
 import time
+from dataclasses import dataclass
+from typing import Any, Callable
 
-from mpi4py import MPI
-
-from phagompi.setup.build import make_particle_body, measure_extent
-from phagompi.physics.geometry import direction
+from phagompi.simulation.schedules import Schedule, ScheduleError, stride
 
 
 class Unstable(RuntimeError):
@@ -24,262 +46,196 @@ class Unstable(RuntimeError):
 
 
 class Interrupted(RuntimeError):
-    """A signal (SIGTERM, SIGINT, SIGUSR1) stopped the run after it wrote a checkpoint."""
+    """A signal (SIGTERM, SIGINT, SIGUSR1) stopped the run after its on-signal callbacks."""
 
 
-class CSVWriter:
-    """Rank 0 writes rows to ``path``; each row is flushed as it is written.
-
-    With ``keep_rows`` (a resume) the file keeps its header and its first ``keep_rows`` data
-    rows, anything after them (written after the checkpoint) is dropped, and rows are appended.
-    """
-
-    def __init__(self, path, columns, comm, keep_rows=None):
-        self.columns, self.comm = columns, comm
-        self._f = None
-        if comm.Get_rank() == 0:
-            if keep_rows is None:
-                self._f = open(path, "w", newline="")
-                self._w = csv.writer(self._f)
-                self._w.writerow(columns)
-            else:
-                with open(path, newline="") as f:
-                    lines = f.read().splitlines(keepends=True)
-                if not lines or lines[0].rstrip("\r\n").split(",") != list(columns):
-                    raise ValueError(f"{path}: its columns do not match this run; cannot append")
-                if len(lines) - 1 < keep_rows:
-                    raise ValueError(f"{path}: holds {len(lines) - 1} rows, the checkpoint "
-                                     f"expects {keep_rows}; cannot append without losing rows")
-                tmp = str(path) + ".tmp"
-                with open(tmp, "w", newline="") as f:
-                    f.writelines(lines[: keep_rows + 1])
-                import os
-                os.replace(tmp, path)
-                self._f = open(path, "a", newline="")
-                self._w = csv.writer(self._f)
-            self._f.flush()
-
-    def write(self, row):
-        if self._f is not None:
-            self._w.writerow([_fmt(row.get(c, math.nan)) for c in self.columns])
-            self._f.flush()
-
-    def close(self):
-        if self._f is not None:
-            self._f.close()
-
-
-def _fmt(v):
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        return str(v)
-    return str(v) if isinstance(v, int) else repr(float(v))
+@dataclass
+class Callback:
+    schedule: Schedule | None        # None: only at its initial / final / signal moments
+    action: Callable[[Any], Any]
+    name: str
+    callsite: str = "after_step"     # or "before_step"
+    initial: bool = False
+    final: bool = False
+    on_signal: bool = False
 
 
 class Simulation:
-    def __init__(self, problem, integrator, t_end, output_every, observables=None, writers=(),
-                 progress_every=None, log=None):
+    """Advance ``problem.state`` with ``integrator`` from ``(t0, step0)`` to ``t_end``.
+
+    ``log`` is a callable taking one string (rank 0 prints; default silent); ``signals`` an
+    object with ``seen()`` (a signal number or 0) and ``name(signum)``, or None.
+    Read-only for callbacks: ``t``, ``t_previous``, ``step``, ``t_end``, ``adaptive``,
+    ``steps_total`` (fixed dt), ``rhs_evaluations``, ``rejections``, ``eps`` (the time
+    tolerance), ``wall_start`` and ``step_start`` (where this run began), ``trigger`` (why
+    the running action fires) and ``final`` (True during the callbacks of the last step).
+    """
+
+    CALLSITES = ("after_step", "before_step")
+
+    def __init__(self, problem, integrator, t_end, *, log=None, signals=None, t0=0.0, step0=0):
         self.problem, self.integrator = problem, integrator
         self.grid = problem.grid
         self.t_end = float(t_end)
-        dt = integrator.dt
-        self.adaptive = getattr(integrator, "adaptive", False)
-        self.output_every = float(output_every)
-        self.progress_every = progress_every
-        if self.adaptive:
-            self.steps_total = None
-            self.output_stride = self.progress_stride = None
-        else:
-            self.steps_total = int(round(self.t_end / dt))
-            if abs(self.steps_total * dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
-                raise ValueError(f"time.t_end = {t_end}: must be a multiple of time.dt = {dt}")
-            self.output_stride = max(1, int(round(output_every / dt)))
-            self.progress_stride = (max(1, int(round(progress_every / dt))) if progress_every else None)
-        self.rejections = 0
-        self.observables = observables
-        self.writers = list(writers)
+        self.adaptive = bool(getattr(integrator, "adaptive", False))
         self.log = log or (lambda *a: None)
-        self.step = 0
-        self.t = 0.0
-        self.rows = []
-        self.rows_written = 0        # data rows of the observables file up to this state
+        self.signals = signals
+        self.t, self.t_previous, self.step = float(t0), float(t0), int(step0)
+        self.eps = 1e-9 * max(1.0, self.t_end)
+        self.steps_total = None if self.adaptive else stride(self.t_end, integrator.dt, "time.t_end")
+        if self.steps_total is None and self.t_end <= 0:
+            raise ScheduleError(f"time.t_end = {t_end:g}: must be > 0")
         self.rhs_evaluations = 0
-        self.checkpointer = None     # callable(sim) -> path, see phagompi.commands.run
-        self.checkpoint_stride = None
-        self.checkpoint_every = None   # s (adaptive runs)
-        self.checkpoint_wall = None  # seconds
-        self.snapshots = None
-        self.snapshot_stride = None
-        self.signals = None          # phagompi.simulation.signals.SignalFlag
-        self._last_ckpt_wall = time.perf_counter()
+        self.rejections = 0
+        self.trigger = None
+        self.final = False
+        self.wall_start = self.step_start = None
+        self._callbacks = []
+        self._running = False
 
-    def _present_particles(self):
-        pr = self.problem
-        due = [i for i in pr.pending if pr.scene["particles"][i]["appear_time"] <= self.t + 1e-12]
-        for i in due:
-            p = pr.scene["particles"][i]
-            e = direction(p["theta"], p["phi"])
-            rho = self.grid.backward(pr.state[0])
-            com, reach = measure_extent(self.grid, rho, e, radius=p["radius"])
-            body = make_particle_body(pr.scene, self.grid, pr.ops, i, com, lambda _e, r=reach: r,
-                                      pr.static)
-            pr.model.add_body(body)
-            pr.pending.remove(i)
-            self.log(f"t = {self.t:g} s: particle {i} presented at "
-                     f"{[round(c, 2) for c in p['center']]} um")
-        pr.model.activate(self.t)
+    # ------------------------------------------------------------------ building
+    def add_callback(self, schedule, action, name=None, *, callsite="after_step", initial=False,
+                     final=False, on_signal=False):
+        """Attach ``action(sim)`` on ``schedule`` (a :class:`Schedule`, or None for only the
+        initial/final/signal moments).  Returns the bound :class:`Callback`."""
+        if callsite not in self.CALLSITES:
+            raise ValueError(f"callsite {callsite!r}: one of {', '.join(self.CALLSITES)}")
+        bound = schedule.bind(self) if schedule is not None else None
+        cb = Callback(bound, action, name or getattr(action, "__name__", type(action).__name__),
+                      callsite, initial, final, on_signal)
+        self._callbacks.append(cb)
+        return cb
 
-    def record(self):
-        if self.observables is None:
-            return None
-        row = self.observables.compute(self.problem.state, self.t)
-        row["step"] = self.step
-        self.rows.append(row)
-        for w in self.writers:
-            w.write(row)
-        self.rows_written += 1
-        if not (-0.5 <= row["rho_min"] and row["rho_max"] <= 1.5):
-            raise Unstable(self._unstable_message("rho", f"rho left [-0.5, 1.5] "
-                                                         f"(min {row['rho_min']:.3g}, max {row['rho_max']:.3g})"))
-        return row
+    def callback(self, name):
+        """The action attached under ``name``."""
+        for cb in self._callbacks:
+            if cb.name == name:
+                return cb.action
+        raise KeyError(name)
 
-    def _unstable_message(self, field, what):
-        dt = self.integrator.dt
+    def stop(self):
+        """End the run after the callbacks of the current step."""
+        self._running = False
+
+    def unstable(self, field, what):
+        """The :class:`Unstable` error for ``field``, with the advice for this integrator."""
+        head = f"unstable at t = {self.t:g} s (step {self.step}): {field}: {what}; "
         if self.adaptive:
-            return (f"unstable at t = {self.t:g} s (step {self.step}): {field}: {what}; "
-                    f"lower time.tol (now {self.integrator.tol:g})")
-        return (f"unstable at t = {self.t:g} s (step {self.step}): {field}: {what}; "
-                f"time.dt = {dt:g} is too large, try time.dt = {dt / 4:g}")
+            return Unstable(head + f"lower time.tol (now {self.integrator.tol:g})")
+        dt = self.integrator.dt
+        return Unstable(head + f"time.dt = {dt:g} is too large, try time.dt = {dt / 4:g}")
 
-    def _check_finite(self):
-        """One reduction per step: a bit per field that is not finite on some rank."""
-        model, xp = self.problem.model, self.grid.xp
-        local = 0
-        for k, s in enumerate(self.problem.state):
-            if not bool(xp.all(xp.isfinite(s))):
-                local |= 1 << k
-        bad = self.grid.comm.allreduce(local, op=MPI.BOR)
-        if bad:
-            name = model.names[(bad & -bad).bit_length() - 1]
-            raise Unstable(self._unstable_message(name, "non-finite values"))
+    # ------------------------------------------------------------------ running
+    def done(self):
+        if self.adaptive:
+            return self.t >= self.t_end - self.eps
+        return self.step >= self.steps_total
 
     def run(self):
+        """Run to t_end (or to :meth:`stop`); returns this simulation."""
+        nonlinear = self._counted(self.problem.model.nonlinear)
+        self.wall_start, self.step_start = time.perf_counter(), self.step
+        for cb in self._callbacks:
+            if cb.schedule is not None:
+                cb.schedule._last_wall = self.wall_start
+        self._running = True
+        try:
+            self._fire_before()
+            if self.step == 0:
+                self._fire([(cb, "initial") for cb in self._after() if cb.initial])
+            while self._running and not self.done():
+                self._take_step(nonlinear)
+                self.final = self.done()
+                signal_seen = self._decide()
+                ran = self._fire([(cb, cb.name if on else "end of run") for cb in self._after()
+                                  for on in [cb.schedule is not None and cb.schedule.due(self)]
+                                  if on or (self.final and cb.final)])
+                if signal_seen:
+                    why = "signal " + self.signals.name(signal_seen)
+                    self._fire([(cb, why) for cb in self._after() if cb.on_signal], skip=ran)
+                    raise Interrupted(f"stopped by {self.signals.name(signal_seen)} at "
+                                      f"t = {self.t:g} s (step {self.step})")
+                if self._running and not self.final:
+                    self._fire_before()
+        finally:
+            self._running = False
+            self._close()
+        return self
+
+    def _after(self):
+        return [cb for cb in self._callbacks if cb.callsite == "after_step"]
+
+    def _fire_before(self):
+        self._fire([(cb, cb.name) for cb in self._callbacks if cb.callsite == "before_step"
+                    and cb.schedule is not None and cb.schedule.due(self)])
+
+    def _fire(self, pairs, skip=()):
+        """Run the action of each (callback, trigger) once (an action due through several
+        callbacks runs for the first); every schedule of an action that ran is told so.
+        Returns the ids of the actions run."""
+        ran = set(skip)
+        for cb, trigger in pairs:
+            if id(cb.action) in ran:
+                continue
+            ran.add(id(cb.action))
+            self.trigger = trigger
+            cb.action(self)
+            for other in self._callbacks:
+                if other.action is cb.action and other.schedule is not None:
+                    other.schedule.fired(self)
+        self.trigger = None
+        return ran
+
+    def _decide(self):
+        """One reduction per step for every collective decision: a signal seen by any rank,
+        and each wall-clock schedule due on any rank.  Returns the signal (0: none)."""
+        walls = [cb.schedule for cb in self._callbacks
+                 if cb.schedule is not None and cb.schedule.kind == "wall"]
+        if self.signals is None and not walls:
+            return 0
+        local = (self.signals.seen() if self.signals is not None else 0,
+                 *(int(s.wall_clock_due()) for s in walls))
+        agreed = self.grid.comm.allreduce(local, op=_max_tuple)
+        for s, due in zip(walls, agreed[1:]):
+            s.wall_due = bool(due)
+        return agreed[0]
+
+    def _take_step(self, nonlinear):
         pr, integ = self.problem, self.integrator
-        nonlinear = self._counted(pr.model.nonlinear)
-        self._present_particles()
-        if self.step == 0:
-            self.record()
-        if self.adaptive:
-            return self._run_adaptive(nonlinear)
-        wall0 = time.perf_counter()
-        step0 = self.step
-        while self.step < self.steps_total:
-            if pr.pending:
-                self._present_particles()
-            pr.state = integ.step(pr.state, self.t, nonlinear)
+        self.t_previous = self.t
+        if not self.adaptive:
+            pr.state = integ.step(pr.state, self.t, nonlinear).state
             self.step += 1
             self.t = self.step * integ.dt
-            self._check_finite()
-            if self.step % self.output_stride == 0 or self.step == self.steps_total:
-                row = self.record()
-                if self.progress_stride and row is not None and (
-                        self.step % self.progress_stride == 0 or self.step == self.steps_total):
-                    el = time.perf_counter() - wall0
-                    rate = (self.step - step0) / el if el > 0 else float("nan")
-                    eta = (self.steps_total - self.step) / rate if rate > 0 else float("nan")
-                    self.log(f"t = {self.t:8.3f} s  A = {row['A']:.4f}  P = {row['P']:.4f}  "
-                             f"V = {row['volume']:.1f}  {rate:6.1f} steps/s  ETA {eta:6.0f} s")
-            if self.snapshots is not None and self.step % self.snapshot_stride == 0:
-                self.snapshots.write(self.t)
-            self._control(bool(self.checkpoint_stride) and self.step % self.checkpoint_stride == 0,
-                          self.step == self.steps_total)
-        return self._finish()
-
-    def _finish(self):
-        if self.checkpointer is not None:
-            path = self.checkpointer(self)
-            self.log(f"checkpoint {path} (end of run, t = {self.t:g} s)")
-        for w in self.writers:
-            w.close()
-        return self.rows
-
-    def _run_adaptive(self, nonlinear):
-        """Adaptive steps that land exactly on every output, snapshot, checkpoint and
-        appear time; rejected steps are retried with a smaller dt and logged."""
-        pr, integ = self.problem, self.integrator
-        eps = 1e-9 * max(1.0, self.t_end)
-
-        def next_multiple(every):
-            if not every:
-                return float("inf")
-            return every * (int(self.t / every + 1e-9) + 1)
-
-        appear = sorted(pr.scene["particles"][i]["appear_time"] for i in pr.pending)
-        wall0, step0, t_prog = time.perf_counter(), self.step, self.t
-        ck_every = self.checkpoint_every if self.checkpointer is not None else None
-        snap_every = self.snapshots.every if self.snapshots is not None else None
-        while self.t < self.t_end - eps:
-            if pr.pending:
-                self._present_particles()
-            t_out, t_snap, t_ck = (next_multiple(self.output_every), next_multiple(snap_every),
-                                   next_multiple(ck_every))
-            t_event = min([self.t_end, t_out, t_snap, t_ck] + [a for a in appear if a > self.t + eps])
-            while True:
-                dt_try = integ.dt_next
-                dt = min(dt_try, t_event - self.t)
-                new, err, ok = integ.try_step(pr.state, self.t, nonlinear, dt)
-                if ok:
-                    if dt < dt_try:
-                        # a step shortened to land on an event says little about the next one
-                        integ.dt_next = dt_try
-                    break
-                self.rejections += 1
-                self.log(f"rejected step at t = {self.t:.6g} s: dt = {dt:.3g} s, error {err:.3g} "
-                         f"> time.tol; retrying with dt = {integ.dt_next:.3g} s")
-                if integ.dt_next < integ.dt_min:
-                    raise Unstable(f"adaptive step at t = {self.t:g} s fell below time.dt_min = "
-                                   f"{integ.dt_min:g} s (error {err:.3g}); the model is too stiff here")
-            pr.state = new
-            self.step += 1
-            self.t = t_event if abs(self.t + dt - t_event) <= eps else self.t + dt
-            self._check_finite()
-            hit = lambda te: abs(self.t - te) <= eps  # noqa: E731
-            if hit(t_out) or hit(self.t_end):
-                row = self.record()
-                if (self.progress_every and row is not None
-                        and (self.t - t_prog >= self.progress_every - eps or hit(self.t_end))):
-                    t_prog = self.t
-                    el = time.perf_counter() - wall0
-                    self.log(f"t = {self.t:8.3f} s  A = {row['A']:.4f}  P = {row['P']:.4f}  "
-                             f"V = {row['volume']:.1f}  dt = {integ.dt_next:.3g}  {(self.step - step0) / el:6.1f} "
-                             f"steps/s  {self.rejections} rejected")
-            if self.snapshots is not None and hit(t_snap):
-                self.snapshots.write(self.t)
-            self._control(hit(t_ck), hit(self.t_end))
-        return self._finish()
-
-    def _control(self, periodic=False, at_end=False):
-        """Collective decisions after a step: a signal, a wall-clock or a periodic checkpoint."""
-        if self.checkpointer is None:
             return
-        signal_seen = self.signals.seen() if self.signals is not None else 0
-        wall_due = int(self.checkpoint_wall is not None
-                       and time.perf_counter() - self._last_ckpt_wall >= self.checkpoint_wall)
-        # one reduction: every rank acts on what any rank saw
-        signal_seen, wall_due = self.grid.comm.allreduce((signal_seen, wall_due),
-                                                        op=_MAX_PAIR)
-        if at_end and not signal_seen:
-            return                                  # the end-of-run checkpoint follows
-        if signal_seen or wall_due or periodic:
-            path = self.checkpointer(self)
-            self._last_ckpt_wall = time.perf_counter()
-            why = ("signal " + self.signals.name(signal_seen) if signal_seen
-                   else "wall-clock interval" if wall_due else "output.checkpoint_every")
-            self.log(f"checkpoint {path} ({why}, t = {self.t:g} s, step {self.step})")
-            if signal_seen:
-                for w in self.writers:
-                    w.close()
-                raise Interrupted(f"stopped by {self.signals.name(signal_seen)} at t = {self.t:g} s "
-                                  f"(step {self.step}); resume with: phagompi resume DIR")
+        t_event = min([self.t_end] + [cb.schedule.next_time(self.t, self.eps)
+                                      for cb in self._callbacks if cb.schedule is not None])
+        while True:
+            dt_try = integ.dt_next
+            dt = min(dt_try, t_event - self.t)
+            new, err, ok = integ.step(pr.state, self.t, nonlinear, dt)
+            if ok:
+                if dt < dt_try:
+                    # a step shortened to land on an event says little about the next one
+                    integ.dt_next = dt_try
+                break
+            self.rejections += 1
+            self.log(f"rejected step at t = {self.t:.6g} s: dt = {dt:.3g} s, error {err:.3g} "
+                     f"> time.tol; retrying with dt = {integ.dt_next:.3g} s")
+            if integ.dt_next < integ.dt_min:
+                raise Unstable(f"adaptive step at t = {self.t:g} s fell below time.dt_min = "
+                               f"{integ.dt_min:g} s (error {err:.3g}); the model is too stiff here")
+        pr.state = new
+        self.step += 1
+        self.t = t_event if abs(self.t + dt - t_event) <= self.eps else self.t + dt
+
+    def _close(self):
+        closed = set()
+        for cb in self._callbacks:
+            close = getattr(cb.action, "close", None)
+            if close is not None and id(cb.action) not in closed:
+                closed.add(id(cb.action))
+                close()
 
     def _counted(self, f):
         def wrapped(state, t):
@@ -288,10 +244,5 @@ class Simulation:
         return wrapped
 
 
-def _MAX_PAIR(a, b):
-    return (max(a[0], b[0]), max(a[1], b[1]))
-
-
-def print0(*args):
-    if MPI.COMM_WORLD.Get_rank() == 0:
-        print(*args, flush=True)
+def _max_tuple(a, b):
+    return tuple(max(x, y) for x, y in zip(a, b))
