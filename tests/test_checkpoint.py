@@ -190,7 +190,7 @@ def test_xdmf_is_valid_and_names_existing_datasets(tmp_path_factory):
     MPI.COMM_WORLD.Barrier()
     root = ET.parse(out / "fields.xdmf").getroot()
     grids = root.findall("./Domain/Grid/Grid")
-    assert [float(g.find("Time").get("Value")) for g in grids] == [0.5, 1.0]
+    assert [float(g.find("Time").get("Value")) for g in grids] == [0.0, 0.5, 1.0]   # from t = 0
     n_items = 0
     for g in grids:
         dims = tuple(int(v) for v in g.find("Topology").get("Dimensions").split())
@@ -202,9 +202,9 @@ def test_xdmf_is_valid_and_names_existing_datasets(tmp_path_factory):
             with h5py.File(out / fname, "r") as f:
                 assert f[dpath].shape == tuple(int(v) for v in item.get("Dimensions").split())
             n_items += 1
-    assert n_items >= 2 * 6
+    assert n_items >= 3 * 6
     # the stored arrays are [z, y, x]: rho from a snapshot equals the checkpoint's field
-    with h5py.File(out / "snapshots" / "snap_000002.h5", "r") as f:
+    with h5py.File(out / "snapshots" / "snap_000003.h5", "r") as f:
         rho = f["rho"][...].transpose(2, 1, 0)
     state, _ = final_state(out)
     ref = np.fft.irfftn(state["rho"] * (32 * 28 * 30), s=(32, 28, 30), axes=(0, 1, 2))

@@ -17,6 +17,7 @@ of rho = 1/2, averaged over azimuths) and compared with R(theta, t~) at the same
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 from mpi4py import MPI
@@ -26,6 +27,8 @@ from phagompi.physics.model import Body, Parameters, PhagocytosisModel
 from phagompi.core.operators import Operators
 from phagompi.physics.static_fields import tanh_sphere
 from phagompi.core.timesteppers import make_integrator
+from phagompi.simulation.loop import Simulation
+from phagompi.simulation.schedules import TIMES_TOL, Schedule
 
 
 def build_3d(scene, epsilon, dx, comm=None, dtype="float64", quasi_static_p=True):
@@ -98,27 +101,42 @@ def compare(scene, epsilon, dx, dt, times, comm=None, log=print, result=None, qu
     integ = make_integrator("etdrk2", grid, model.linear_coefficients(), dt)
     theta = np.linspace(0.0, 0.5 * np.pi, 361)
     rows, shapes = [], []
-    t, step = 0.0, 0
-    for tt in sorted(times):
-        target = tt / epsilon ** 2
-        while t < target - 1e-12:
-            state = integ.step(state, t, model.nonlinear)
-            t += dt
-            step += 1
-        rho = grid.gather(grid.backward(state[0]), layout=grid.physical)
+    targets = sorted(tt / epsilon ** 2 for tt in times)
+    pending = sorted(times)
+
+    def sample(sim):
+        """The rows of every scaled time reached by this step."""
+        while pending and pending[0] / epsilon ** 2 <= sim.t + TIMES_TOL:
+            compare_at(sim, pending.pop(0))
+
+    def compare_at(sim, tt):
+        rho = grid.gather(grid.backward(sim.problem.state[0]), layout=grid.physical)
         if comm.Get_rank() == 0:
             R3 = epsilon * interface_radius(rho, dx, center, theta)
             Rr = result.model.basis.evaluate(result.dense(tt) if tt <= result.t_stop else
                                              result.R[-1], theta)
             chi3 = _chi(result, R3, theta)
             chir = _chi(result, Rr, theta)
-            rows.append({"t_scaled": tt, "t_3d": t, "steps": step, "chi_reduced_deg": chir,
+            rows.append({"t_scaled": tt, "t_3d": sim.t, "steps": sim.step, "chi_reduced_deg": chir,
                          "chi_3d_deg": chi3, "max_abs_dR": float(np.max(np.abs(R3 - Rr))),
                          "dR_at_pole": float(R3[0] - Rr[0]), "R3_max": float(R3.max()),
                          "Rr_max": float(Rr.max())})
             shapes.append((tt, Rr, R3))
-            log(f"  t~ {tt:.3g} (3D t = {t:.4g}, {step} steps): chi reduced {chir:.1f} deg, "
+            log(f"  t~ {tt:.3g} (3D t = {sim.t:.4g}, {sim.step} steps): chi reduced {chir:.1f} deg, "
                 f"3D {chi3:.1f} deg, max|dR| {rows[-1]['max_abs_dR']:.3f}")
+
+    # the first step at or past each target time (as the scaled times need not be multiples)
+    steps = 0
+    while steps * dt < targets[-1] - TIMES_TOL:
+        steps += 1
+    state_problem = SimpleNamespace(grid=grid, model=model, state=state)
+    sim = Simulation(state_problem, integ, max(steps, 1) * dt)
+    sim.add_callback(Schedule.times(targets), sample, name="compare",
+                     initial=targets[0] <= TIMES_TOL)
+    if steps:
+        sim.run()
+    else:
+        sample(sim)
     return rows, theta, shapes
 
 

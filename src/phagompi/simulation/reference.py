@@ -2,9 +2,12 @@
 
 The paper normalises A(t) by the overlap ``Int Phi rho`` of a reference simulation with the
 particle at the centre of the cell, same parameters.  Here the reference cell starts as the
-shell ``rho_tanh(R_out) (1 - Phi)`` with ``R_out^3 = r_c^3 + r_eq^3`` (so its volume is the
-engulfing cell's V0), and runs the full model on the scene's grid with ETDRK2 (whose fixed points
-are exactly the steady states of the PDE, whatever its step) at ``numerics.reference_dt``.
+tanh sphere ``rho_tanh(R_out)`` around the particle, with ``R_out^3 = r_c^3 + r_eq^3`` (cell
+plus particle volume: the particle's excluded volume leaves the cell about its own volume), the
+volume constraint's V0 is the engulfing cell's (that of ``rho_tanh(r_c)``), and the full model
+runs on the scene's grid with ETDRK2 (whose fixed points are exactly the steady states of the
+PDE, whatever its step) at ``numerics.reference_dt`` (default 0.02 s), through the
+:class:`~phagompi.simulation.loop.Simulation` with one callback per window.
 The overlap approaches its limit slowly and geometrically (measured: time constant about
 30 s for r_c 7, r_p 3 at dx 0.8), so it is sampled every 5 s and the limit is extrapolated
 (Aitken) from the last three samples; the run stops once that remainder is below 2 % (and
@@ -12,12 +15,14 @@ t >= 20 s), or fails at ``numerics.reference_t_max``.  A_full is the extrapolate
 
 A reference that goes non-finite is run again with half the step (ETDRK2's fixed points do not
 depend on the step, so a stable step gives the same A_full; the coarse sphere scene at dx 0.8
-needed 0.02 instead of the default 0.05, measured), and a retried result is accepted only when
+needed 0.02, now the default, instead of 0.05, measured), and a retried result is accepted only when
 the next halving agrees with it to 1e-3 (a step at the edge of stability can settle in a
 spurious state).  The reference must itself be sound: a bulk (rho_max >= 0.8), a volume within 1 % of V0, and a
 steady overlap; otherwise the scene is refused with the reason.  Results are cached on disk
 by every parameter they depend on (``$PHAGOMPI_CACHE``, default ``~/.cache/phagompi``), so a
-sweep does not repeat them.
+sweep does not repeat them.  While it runs it says what it computes and why, and prints
+progress lines (at most one per 10 s of wall time) with its ETA and, for a fixed-dt run, the
+estimated cost of the run it serves.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import hashlib
 import json
 import math
 import os
+import time
 from pathlib import Path
 
 import numpy
@@ -35,7 +41,9 @@ from phagompi.setup.build import build
 from phagompi.physics.geometry import particle_shape, unit
 from phagompi.setup.scene import SceneError
 from phagompi.physics.static_fields import tanh_sphere
-from phagompi.core.timesteppers import make_integrator
+from phagompi.core.timesteppers import SCHEMES, make_integrator
+from phagompi.simulation.loop import Simulation
+from phagompi.simulation.schedules import Schedule
 
 WINDOW = 5.0           # s between overlap samples
 T_MIN = 20.0           # s: no reference stops earlier
@@ -44,6 +52,7 @@ MIN_RHO_MAX = 0.8     # r_p 11 in r_c 14 (Fig. 1B) has a shell of rho_max 0.87 a
 MAX_VOLUME_ERROR = 0.01
 HALVINGS = 5           # a reference that goes non-finite is retried with dt/2, dt/4, ...
 SANITY_HALVINGS = 2    # ... and one that fails a sanity check, at most twice
+PROGRESS_WALL = 10.0   # s of wall time between the reference's progress lines
 
 
 class NonFinite(SceneError):
@@ -102,7 +111,16 @@ def a_full(scene, index, comm, log=None, use_cache=True):
         if entry is not None:
             log(f"A_full of particle {index}: {entry['A_full']:.6g} (cached, {path})")
             return entry
-    entry = _run_with_retries(ref, comm, log)
+    t = scene["time"]
+    log(f"A_full of particle {index}: computing the overlap at full engulfment, by which A(t) is "
+        f"normalised (paper): the particle alone at the centre of a cell of the same volume, "
+        f"ETDRK2 at dt {ref['numerics']['reference_dt']:g} s until the overlap is steady "
+        f"(t >= {T_MIN:g} s, at most {ref['numerics']['reference_t_max']:g} s); "
+        + (f"the result is cached in {path} for later runs" if use_cache else "not cached"))
+    main_rhs = None
+    if not SCHEMES[t["scheme"]].adaptive:
+        main_rhs = round(t["t_end"] / t["dt"]) * SCHEMES[t["scheme"]].stages
+    entry = _run_with_retries(ref, comm, log, main_rhs)
     entry["reference_dt"] = ref["numerics"]["reference_dt"]
     if use_cache and comm.Get_rank() == 0:
         try:
@@ -117,7 +135,7 @@ def a_full(scene, index, comm, log=None, use_cache=True):
     return entry
 
 
-def _run_with_retries(ref, comm, log):
+def _run_with_retries(ref, comm, log, main_rhs=None):
     """run_reference at numerics.reference_dt; where that blows up, at dt/2, dt/4, ...
 
     A step too large for stability can also settle, finite, in a spurious state (measured: the
@@ -130,7 +148,7 @@ def _run_with_retries(ref, comm, log):
     for _ in range(HALVINGS + 1):
         dt = ref["numerics"]["reference_dt"]
         try:
-            entry = run_reference(ref, comm, log)
+            entry = run_reference(ref, comm, log, main_rhs)
         except NonFinite as exc:
             reason = str(exc)
         except SceneError as exc:
@@ -176,7 +194,64 @@ def _extrapolate(values):
     return values[-1] + corr, corr
 
 
-def run_reference(ref, comm, log):
+class _Windows:
+    """The reference's action every WINDOW: finite check, overlap sample, extrapolation, the
+    stop once converged, and a progress line with the ETA (at most one per PROGRESS_WALL s)."""
+
+    def __init__(self, grid, body, t_max, log, label, main_rhs):
+        self.grid, self.body, self.t_max, self.log, self.label = grid, body, t_max, log, label
+        self.main_rhs = main_rhs
+        self.overlaps, self.rho = [], None
+        self.value, self.correction = math.nan, math.inf
+        self._printed = -math.inf
+
+    def __call__(self, sim):
+        g, t = self.grid, sim.t
+        if not g.all_finite(sim.problem.state[0]):
+            raise NonFinite(f"reference run for A_full went non-finite at t = {t:g} s")
+        self.rho = g.backward(sim.problem.state[0])
+        self.overlaps.append(g.integral(self.body.Phi * self.rho))
+        self.value, self.correction = _extrapolate(self.overlaps)
+        done = t >= T_MIN and abs(self.correction) <= MAX_CORRECTION * abs(self.value)
+        if done:
+            sim.stop()
+        now = time.perf_counter()
+        if not done and (len(self.overlaps) == 1 or now - self._printed >= PROGRESS_WALL):
+            self._printed = now
+            self.log(self._progress(sim, now - sim.wall_start))
+
+    def _progress(self, sim, wall):
+        t = sim.t
+        per_s = wall / t                       # wall seconds per second of model time
+        left = _windows_left(self.overlaps)
+        if left is None:
+            eta = f"at most {per_s * (self.t_max - t):.0f} s (not converging yet)"
+        else:
+            t_more = min(max(left * WINDOW, T_MIN - t), self.t_max - t)
+            eta = f"about {per_s * t_more:.0f} s"
+        line = (f"  {self.label}: t = {t:g} s, overlap {self.overlaps[-1]:.6g}, extrapolated "
+                f"{self.value:.6g}; ETA {eta}")
+        if self.main_rhs:
+            per_rhs = wall / max(sim.rhs_evaluations, 1)
+            line += f", then about {per_rhs * self.main_rhs:.0f} s for the run itself"
+        return line
+
+
+def _windows_left(values):
+    """Windows until the extrapolated remainder falls below MAX_CORRECTION of the value, for
+    the geometric approach of the last three samples; None where that is not yet seen."""
+    value, corr = _extrapolate(values)
+    if not math.isfinite(corr):
+        return None
+    if abs(corr) <= MAX_CORRECTION * abs(value):
+        return 0
+    r = (values[-1] - values[-2]) / (values[-2] - values[-3])
+    return math.ceil(math.log(MAX_CORRECTION * abs(value) / abs(corr)) / math.log(r))
+
+
+def run_reference(ref, comm, log, main_rhs=None):
+    """One reference run at ``numerics.reference_dt``; ``main_rhs``: the right-hand sides of
+    the run it serves (for the ETA of both), or None."""
     problem = build(ref, comm=comm)
     grid, model = problem.grid, problem.model
     p = ref["particles"][0]
@@ -196,27 +271,22 @@ def run_reference(ref, comm, log):
     integ = make_integrator("etdrk2", grid, model.linear_coefficients(), dt)
     per_window = max(1, int(round(WINDOW / dt)))
     t_max = ref["numerics"]["reference_t_max"]
-    step, t = 0, 0.0
-    overlaps = []
-    value, correction = math.nan, math.inf
-    while t < t_max:
-        for _ in range(per_window):
-            problem.state = integ.step(problem.state, t, model.nonlinear)
-            step += 1
-            t = step * dt
-        if not grid.all_finite(problem.state[0]):
-            raise NonFinite(f"reference run for A_full went non-finite at t = {t:g} s")
-        rho = grid.backward(problem.state[0])
-        overlaps.append(grid.integral(body.Phi * rho))
-        value, correction = _extrapolate(overlaps)
-        if t >= T_MIN and abs(correction) <= MAX_CORRECTION * abs(value):
-            break
+    windows = 1                               # whole windows, the last one reaching t_max
+    while windows * per_window * dt < t_max:
+        windows += 1
+    sim = Simulation(problem, integ, windows * per_window * dt)
+    action = _Windows(grid, body, t_max, log, f"A_full reference (dt {dt:g})", main_rhs)
+    sim.add_callback(Schedule.steps(per_window), action, name="reference window")
+    sim.run()
+    overlaps, rho, value, correction, t = (action.overlaps, action.rho, action.value,
+                                           action.correction, sim.t)
     rho_max = grid.max(rho)
     vol_err = abs(grid.integral(rho) - V0) / V0
     entry = {"A_full": value, "overlap_last": overlaps[-1], "t": t, "rho_max": rho_max,
              "volume_error": vol_err, "extrapolation": correction}
     log(f"A_full reference: overlap {overlaps[-1]:.6g} at t = {t:g} s, extrapolated {value:.6g} "
-        f"({100 * correction / value:+.2f} %), rho_max {rho_max:.3f}, volume error {100 * vol_err:.2f} %")
+        f"({100 * correction / value:+.2f} %), rho_max {rho_max:.3f}, volume error {100 * vol_err:.2f} %, "
+        f"{time.perf_counter() - sim.wall_start:.1f} s wall")
     if rho_max < MIN_RHO_MAX:
         raise SceneError(f"reference run for A_full: the cell around the particle has no bulk "
                          f"(rho_max {rho_max:.3f} < {MIN_RHO_MAX}); the shell is thinner than the "

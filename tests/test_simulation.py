@@ -1,0 +1,131 @@
+"""The generic time loop (schedules, callbacks, signals) and the integrator interface, on a
+toy problem du/dt = D Lap u + N(u) with no geometry and no biology."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from phagompi.core.grid import Grid
+from phagompi.core.timesteppers import StepResult, _phi_functions, make_integrator
+from phagompi.simulation.loop import Interrupted, Simulation
+from phagompi.simulation.schedules import Schedule, ScheduleError
+
+
+def toy(cubic=False):
+    g = Grid(8, 1.0)
+    x, _, _ = g.coordinates()
+    u0 = 0.5 + 0.3 * np.cos(2 * math.pi * x / g.lengths[0]) + 0 * g.zeros()
+
+    def nonlinear(state, t):
+        if not cubic:
+            return [g.zeros_spectral()]
+        u = g.backward(state[0])
+        return [g.forward(-u ** 3)]
+
+    model = SimpleNamespace(nonlinear=nonlinear, names=["u"])
+    return SimpleNamespace(grid=g, model=model, state=[g.forward(u0)]), [(0.1, 0.0)]
+
+
+def recorder(times):
+    return lambda sim: times.append((sim.t, sim.trigger))
+
+
+def test_a_time_schedule_with_fixed_dt_fires_on_its_multiples_and_refuses_others():
+    pr, lin = toy()
+    integ = make_integrator("etdrk2", pr.grid, lin, 0.1)
+    sim = Simulation(pr, integ, 1.0)
+    seen = []
+    sim.add_callback(Schedule.time(0.3, key="time.output_every"), recorder(seen), name="out",
+                     initial=True, final=True)
+    sim.run()
+    assert [round(t, 12) for t, _ in seen] == [0.0, 0.3, 0.6, 0.9, 1.0]
+    assert [w for _, w in seen] == ["initial", "out", "out", "out", "end of run"]
+    with pytest.raises(ScheduleError, match=r"^time.output_every = 0.25: must be a multiple of "
+                                            r"time.dt = 0.1$"):
+        sim.add_callback(Schedule.time(0.25, key="time.output_every"), recorder([]))
+    with pytest.raises(ScheduleError, match="time.t_end"):
+        Simulation(pr, integ, 1.05)
+
+
+def test_adaptive_steps_land_on_scheduled_and_listed_times():
+    pr, lin = toy()
+    integ = make_integrator("adaptive", pr.grid, lin, 0.01, tol=1e-3, dt_max=0.4)
+    sim = Simulation(pr, integ, 1.0)
+    out, before = [], []
+    sim.add_callback(Schedule.time(0.3), recorder(out), name="out", final=True)
+    sim.add_callback(Schedule.times([0.35]), recorder(before), name="appear", callsite="before_step")
+    sim.run()
+    assert [t for t, _ in out] == [0.3, 0.6, 0.8999999999999999, 1.0]   # 0.3 * 3, exactly
+    assert before == [(0.35, "appear")]
+    assert sim.step > 4 and integ.dt_next > 0.1     # no error on a linear problem: dt grew
+
+
+def test_an_action_on_several_schedules_runs_once_per_step_and_closes_once():
+    pr, lin = toy()
+    sim = Simulation(pr, make_integrator("paper", pr.grid, lin, 0.1), 0.4)
+    calls = []
+
+    class Action:
+        closed = 0
+
+        def __call__(self, s):
+            calls.append((s.step, s.trigger))
+
+        def close(self):
+            Action.closed += 1
+
+    a = Action()
+    sim.add_callback(Schedule.steps(2), a, name="every 2")
+    sim.add_callback(Schedule.steps(1), a, name="every step")
+    sim.run()
+    assert calls == [(1, "every step"), (2, "every 2"), (3, "every step"), (4, "every 2")]
+    assert Action.closed == 1
+
+
+def test_a_signal_fires_the_on_signal_callbacks_and_stops_every_rank():
+    pr, lin = toy()
+
+    class Flag:
+        def seen(self):
+            return 15 if sim.step >= 2 else 0
+
+        def name(self, s):
+            return "SIGTERM"
+
+    sim = Simulation(pr, make_integrator("paper", pr.grid, lin, 0.1), 1.0, signals=Flag())
+    saved = []
+    sim.add_callback(None, recorder(saved), name="checkpoint", final=True, on_signal=True)
+    with pytest.raises(Interrupted, match="stopped by SIGTERM at t = 0.2 s"):
+        sim.run()
+    assert saved == [(0.2, "signal SIGTERM")]
+
+
+def test_one_step_call_for_every_scheme():
+    pr, lin = toy(cubic=True)
+    for name in ("paper", "etdrk2", "adaptive"):
+        integ = make_integrator(name, pr.grid, lin, 0.05, tol=0.1)
+        res = integ.step(pr.state, 0.0, pr.model.nonlinear)
+        assert isinstance(res, StepResult) and res.accepted
+        assert (name == "adaptive") == math.isfinite(res.error)
+    integ = make_integrator("adaptive", pr.grid, lin, 0.05, tol=1e-12)
+    res = integ.step(pr.state, 0.0, pr.model.nonlinear)
+    assert not res.accepted and res.state is pr.state and integ.dt_next < 0.05
+
+
+def test_the_adaptive_step_through_the_fused_updates_is_the_plain_array_formula():
+    """ETDRK2 in numpy array code (as the adaptive step was written before) gives the same
+    bits as the fused STAGE / ERROR / CORRECT updates of grid.backend.evaluate."""
+    pr, lin = toy(cubic=True)
+    dt = 0.05
+    integ = make_integrator("adaptive", pr.grid, lin, dt, tol=1.0)
+    new, err, ok = integ.step(pr.state, 0.0, pr.model.nonlinear, dt)
+    g, u = pr.grid, pr.state[0]
+    z = (-lin[0][0] * g.k2 - lin[0][1]) * dt
+    phi1, phi2 = _phi_functions(np, z)
+    n0 = pr.model.nonlinear([u], 0.0)[0]
+    a = np.exp(z) * u + dt * phi1 * n0
+    corr = dt * phi2 * (pr.model.nonlinear([a], dt)[0] - n0)
+    assert ok and np.array_equal(new[0], a + corr)
+    assert err == (g.spectral_sum_squares(corr) / g.spectral_sum_squares(u)) ** 0.5
