@@ -61,3 +61,30 @@ def test_gives_up_after_the_last_halving(monkeypatch):
     _scripted(monkeypatch, [reference.NonFinite("x")] * (reference.HALVINGS + 1))
     with pytest.raises(SceneError, match="no sound result from reference_dt 0.4"):
         reference._run_with_retries(_ref(), None, lambda *a: None)
+
+
+def test_the_reference_says_what_it_computes_and_prints_progress_with_an_eta(monkeypatch, tmp_path):
+    """Issue 14 item 9: a first line (what, why, cached where), then progress lines with the
+    ETA of the reference and the estimated cost of the run it serves."""
+    from mpi4py import MPI
+
+    from phagompi.setup.scene import load_scene
+
+    monkeypatch.setattr(reference, "cache_dir", lambda: tmp_path)    # a cold A_full cache
+    monkeypatch.setattr(reference, "WINDOW", 0.5)
+    monkeypatch.setattr(reference, "T_MIN", 1.0)
+    monkeypatch.setattr(reference, "PROGRESS_WALL", 0.0)
+    monkeypatch.setattr(reference, "HALVINGS", 0)
+    monkeypatch.setattr(reference, "SANITY_HALVINGS", 0)
+    scene = load_scene("demo", ["grid.n=16", "grid.dx=0.8", "cell.radius=3", "particles.0.radius=1.5",
+                                "cell.center=[6.4,6.4,5.0]", "numerics.reference_t_max=2",
+                                "time.t_end=1", "time.dt=0.01"])
+    lines = []
+    with pytest.raises(SceneError):      # far too short to settle: refused, after its lines
+        reference.a_full(scene, 0, MPI.COMM_WORLD, log=lines.append)
+    first = lines[0]
+    assert first.startswith("A_full of particle 0: computing the overlap at full engulfment")
+    assert "normalised" in first and f"cached in {tmp_path}" in first
+    progress = [ln for ln in lines if "ETA" in ln]
+    assert progress and all("for the run itself" in ln for ln in progress)
+    assert sum(1 for ln in lines if ln.startswith("A_full reference: overlap")) == 1
