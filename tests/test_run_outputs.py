@@ -2,25 +2,18 @@
 run's observables.csv is the uninterrupted run's, byte for byte; without a reference the
 progress and done lines give the overlap, not ``A = nan``; snapshots start at t = 0."""
 
-from pathlib import Path
-
 import h5py
 import pytest
 from mpi4py import MPI
 
 from phagompi.commands.run import resume_run, run_scene
+from test_checkpoint import shared_tmp
 
 pytestmark = pytest.mark.mpi
 
 SMALL = ["grid.n=32", "cell.radius=5", "particles.0.radius=2", "time.dt=0.05",
          "cell.center=[12.8,12.8,11.0]", "numerics.reference=none", "output.checkpoint_wall=0",
          "time.output_every=0.5", "time.progress_every=0.1"]
-
-
-def shared_tmp(tmp_path_factory, name):
-    comm = MPI.COMM_WORLD
-    path = str(tmp_path_factory.mktemp(name)) if comm.Get_rank() == 0 else None
-    return Path(comm.bcast(path, root=0))
 
 
 def test_a_resume_from_an_end_off_the_output_grid_gives_the_uninterrupted_file(tmp_path_factory):
