@@ -4,7 +4,8 @@ The reference engulfment scene is the built-in ``demo`` (r_c 10 cell, r_p 3 bead
 32 um) at dx 0.8 (40^3) and dx 0.4 (80^3).  For each grid: a reference solution (ETDRK2 at a
 small dt, checked by Richardson against twice that dt), then every scheme over a ladder of dt
 (tolerances for ``adaptive``), all run one after the other in this process.  Error = max over
-the output times (every 0.1 s) of |A - A_ref| and of |P - P_ref|.  Speed = wall time of the
+the output times (every OUTPUT_EVERY = 0.08 s, a multiple of every dt of the ladders, so that
+every run has the reference's output times) of |A - A_ref| and of |P - P_ref|.  Speed = wall time of the
 run (max over ranks), steps and right-hand-side evaluations.  Observed orders come from
 successive dt of each fixed-dt ladder.
 """
@@ -26,6 +27,7 @@ from phagompi.simulation.loop import Unstable
 from phagompi.core.timesteppers import make_integrator
 
 GRIDS = {0.8: 40, 0.4: 80}
+OUTPUT_EVERY = 0.08
 
 FULL = {
     0.8: dict(t_end=4.0, ref_dt=0.00125,
@@ -44,7 +46,7 @@ QUICK = {0.8: dict(t_end=0.4, ref_dt=0.005,
 def scene_for(dx, t_end):
     n = GRIDS[dx]
     return load_scene("demo", [f"grid.n={n}", f"grid.dx={dx}", f"time.t_end={t_end}",
-                               "time.output_every=0.1", "output.checkpoint_every=0"])
+                               f"time.output_every={OUTPUT_EVERY}", "output.checkpoint_every=0"])
 
 
 def run_case(scene, scheme, dt=None, tol=None, full=None, comm=None):
@@ -54,7 +56,8 @@ def run_case(scene, scheme, dt=None, tol=None, full=None, comm=None):
     integ = make_integrator(scheme, problem.grid, problem.model.linear_coefficients(), dt0,
                             tol=tol if tol is not None else 1e-4, dt_max=1.0)
     obs = Observables(problem, full or {})
-    sim = standard_simulation(problem, integ, scene["time"]["t_end"], 0.1, obs)
+    sim = standard_simulation(problem, integ, scene["time"]["t_end"], scene["time"]["output_every"],
+                              obs)
     comm.Barrier()
     t0 = time.perf_counter()
     status = "ok"
@@ -111,8 +114,9 @@ def study(quick=False, log=print):
                                              for c in cases], ref_A=ref["A"], ref_t=ref["t"])
     if len(plan) > 1:
         a8, a4 = results["grids"]["0.8"], results["grids"]["0.4"]
-        n = min(len(a4["ref_A"]), len(a8["ref_A"]))
-        results["space_error_A_dx0.8"] = max(abs(a - b) for a, b in zip(a8["ref_A"][:n], a4["ref_A"][:n]))
+        results["space_error_A_dx0.8"] = max(
+            abs(a - b) for ta, a in zip(a8["ref_t"], a8["ref_A"])
+            for tb, b in zip(a4["ref_t"], a4["ref_A"]) if abs(ta - tb) <= 1e-9)
     return results
 
 
