@@ -172,7 +172,7 @@ def _run(scene_overrides, scheme, steps, dt=0.02):
     obs = Observables(pr, {0: 1.0})
     rows, state = [], pr.state
     for k in range(steps):
-        state = integ.step(state, k * dt, pr.model.nonlinear)
+        state = integ.step(state, k * dt, pr.model.nonlinear).state
     pr.state = state
     rows.append(obs.compute(state, steps * dt))
     return pr, rows
@@ -201,10 +201,10 @@ def test_fields_stay_on_the_device_while_stepping(monkeypatch):
     scene = load_scene("sphere", SPHERE + ["numerics.backend=cupy"])
     pr = build(scene)
     integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), 0.02)
-    state = integ.step(pr.state, 0.0, pr.model.nonlinear)
+    state = integ.step(pr.state, 0.0, pr.model.nonlinear).state
     before = dict(fakecupy.TRANSFERS)
     for k in range(3):
-        state = integ.step(state, (k + 1) * 0.02, pr.model.nonlinear)
+        state = integ.step(state, (k + 1) * 0.02, pr.model.nonlinear).state
     assert fakecupy.TRANSFERS == before
 
 
@@ -219,11 +219,10 @@ def test_a_gpu_checkpoint_restarts_on_the_cpu_and_back(monkeypatch, tmp_path):
         pr = build(scene)
         integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), 0.02)
         for k in range(3):
-            pr.state = integ.step(pr.state, k * 0.02, pr.model.nonlinear)
+            pr.state = integ.step(pr.state, k * 0.02, pr.model.nonlinear).state
         runs[backend] = (pr, integ)
     gpu, integ = runs["cupy"]
-    sim = Simulation(gpu, integ, 0.06, 0.02)
-    sim.step, sim.t = 3, 0.06
+    sim = Simulation(gpu, integ, 0.06, t0=0.06, step0=3)
     path = write_checkpoint(tmp_path / "ck", sim)
     cpu = runs["numpy"][0]
     names, bodies = cpu.model.names, [b.name for b in cpu.model.bodies]
