@@ -12,6 +12,22 @@ spectral arrays; it knows neither the geometry nor the biology.
 * ``adaptive`` -- ETDRK2 with an embedded ETD-Euler error estimate and step-size control to
   ``time.tol``.
 
+**A stiff global coupling, treated linearly implicitly.**  ``N`` may return, besides its arrays,
+a :class:`Coupling` (an :class:`Rhs` with ``.coupling`` set): a part ``-g w(u) e(u)`` of one
+component, with ``e(u) = Int u - I0`` a global scalar.  Linearised, it is the rank-one operator
+``-g w 1^T``, whose eigenvalue ``-g Int w`` (49/s for the volume constraint of an r_c 14 cell at
+mu 0.02) would cap an explicit step at about 0.04 s.  The integrators keep the rest explicit and
+solve the scalar ``e`` implicitly at each stage (one division; the integral of the update is
+known in closed form because the linear part preserves the mean of a component whose
+coefficient ``c`` is 0):
+
+* ``paper``: ``e' = (e + h S) / (1 + h g W)`` (linearly implicit Euler), ``S = Int N`` without
+  the coupling, ``W = Int w``; then ``u' = E (u + h (N - g e' w))``.
+* ``etdrk2`` / ``adaptive``: the predictor uses the implicit-Euler excess ``e*``, the corrector
+  the trapezoidal one, ``e' = (e + h/2 (S0 - g W0 e + S1)) / (1 + h/2 g W1)``, with the
+  explicit ``e`` in ``N(u)``: second order, A-stable in the coupled mode, and the steady
+  states of the PDE stay fixed points.
+
 One interface for all: ``integrator.step(state, t, N, dt=None)`` returns a :class:`StepResult`
 ``(state, error, accepted)``.  A fixed-step scheme always accepts (``error`` is nan: it makes no
 estimate); the adaptive one returns the old state when it rejects the step and proposes the
@@ -44,6 +60,33 @@ def _phi_functions(xp, z):
     phi1 = xp.where(small, 1.0 + z / 2.0 + z * z / 6.0, em1 / zs)
     phi2 = xp.where(small, 0.5 + z / 6.0 + z * z / 24.0, (em1 - zs) / (zs * zs))
     return phi1, phi2
+
+
+class Coupling(NamedTuple):
+    """The stiff global part ``-gain * w * excess`` of component ``index`` of a right-hand side.
+
+    ``w``: its spatial profile (spectral); ``excess``: ``e(u) = Int u_index - I0``; ``source``:
+    ``Int N_index`` without the coupling; ``weight``: ``Int w`` (physical integrals)."""
+
+    index: int
+    gain: float
+    w: object
+    excess: float
+    source: float
+    weight: float
+
+
+class Rhs(list):
+    """The spectral arrays of ``N(u)``, with the :class:`Coupling` that they leave out (or None)."""
+
+    def __init__(self, arrays, coupling=None):
+        super().__init__(arrays)
+        self.coupling = coupling
+
+
+def coupling_of(n):
+    """The :class:`Coupling` of a right-hand side, or None (a plain list has none)."""
+    return getattr(n, "coupling", None)
 
 
 FACTOR_CACHE = 4   # step sizes whose factors are kept (an adaptive run revisits a few)
@@ -84,6 +127,12 @@ class Integrator:
     def _make(self, z):
         return (self.xp.exp(z),)
 
+    def _check_coupled(self, i):
+        """The scalar solves use that the linear part keeps the mean of component i."""
+        if self.linear[i][1] != 0:
+            raise ValueError(f"a coupling on component {i} needs a linear part without decay "
+                             f"(c = {self.linear[i][1]:g})")
+
     def factors(self, i):
         return self._factors[self.linear[i]]
 
@@ -102,52 +151,99 @@ class PaperScheme(Integrator):
 
     name = "paper"
     UPDATE = "E * (u + dt * nu)"
+    UPDATE_COUPLED = "E * (u + dt * (nu - g1 * w))"
 
     def _advance(self, state, t, nonlinear):
         n = nonlinear(state, t)
-        ev = self.grid.backend.evaluate
-        return [ev(self.UPDATE, {"E": self.factors(i)[0], "u": u, "dt": self.dt, "nu": nu}, out=nu)
-                for i, (u, nu) in enumerate(zip(state, n))]
+        ev, dt, c = self.grid.backend.evaluate, self.dt, coupling_of(n)
+        if c is not None:
+            self._check_coupled(c.index)
+            e1 = (c.excess + dt * c.source) / (1.0 + dt * c.gain * c.weight)
+        out = []
+        for i, (u, nu) in enumerate(zip(state, n)):
+            v = {"E": self.factors(i)[0], "u": u, "dt": dt, "nu": nu}
+            if c is not None and i == c.index:
+                v.update(g1=c.gain * e1, w=c.w)
+                out.append(ev(self.UPDATE_COUPLED, v, out=nu))
+            else:
+                out.append(ev(self.UPDATE, v, out=nu))
+        return out
 
 
 class ETDRK2(Integrator):
-    """Cox-Matthews ETD2RK: a = e^{z} u + dt phi1 N(u); u' = a + dt phi2 (N(a) - N(u))."""
+    """Cox-Matthews ETD2RK: a = e^{z} u + dt phi1 N(u); u' = a + dt phi2 (N(a) - N(u)).
+
+    With a :class:`Coupling` on component i (see the module docstring), the predictor of that
+    component uses the implicit-Euler excess e*, the corrector the trapezoidal e', and
+    ``u'_i = a_i + dt phi2 (N1 - N0) + dt phi1 (g e* - g e) w0`` with ``N0 = n0 - g e w0`` and
+    ``N1 = n1 - g e' w1``: the same as ``e^z u + dt (phi1 - phi2) N0 + dt phi2 N1``."""
 
     name = "etdrk2"
     order = 2
     stages = 2
     STAGE = "e * u + dt * phi1 * nu"
     CORRECT = "ai + dt * phi2 * (n1i - n0i)"
+    STAGE_COUPLED = "e * u + dt * phi1 * (nu - gs * w0)"
+    CORRECT_COUPLED = ("ai + dt * phi2 * ((n1i - g1 * w1) - (n0i - g0 * w0))"
+                       " + dt * phi1 * (gs - g0) * w0")
 
     def _make(self, z):
         phi1, phi2 = _phi_functions(self.xp, z)
         return (self.xp.exp(z), phi1, phi2)
 
     def _stages(self, state, t, nonlinear):
-        """(a, N(u), N(a)): the predictor and both right-hand sides."""
+        """(a, N(u), N(a), the coupling's scalars or None): the predictor and both right-hand
+        sides."""
         dt, ev = self.dt, self.grid.backend.evaluate
         n0 = nonlinear(state, t)
+        c0 = coupling_of(n0)
+        if c0 is not None:
+            self._check_coupled(c0.index)
+            e_star = (c0.excess + dt * c0.source) / (1.0 + dt * c0.gain * c0.weight)
         a = []
         for i, (u, nu) in enumerate(zip(state, n0)):
             e, phi1, _ = self.factors(i)
-            a.append(ev(self.STAGE, {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}))
-        return a, n0, nonlinear(a, t + dt)
+            v = {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}
+            if c0 is not None and i == c0.index:
+                v.update(gs=c0.gain * e_star, w0=c0.w)
+                a.append(ev(self.STAGE_COUPLED, v))
+            else:
+                a.append(ev(self.STAGE, v))
+        n1 = nonlinear(a, t + dt)
+        scalars = None
+        if c0 is not None:
+            c1 = coupling_of(n1)
+            g = c0.gain
+            e_new = ((c0.excess + 0.5 * dt * (c0.source - g * c0.weight * c0.excess + c1.source))
+                     / (1.0 + 0.5 * dt * g * c1.weight))
+            scalars = {"index": c0.index, "g0": g * c0.excess, "gs": g * e_star,
+                       "g1": g * e_new, "w0": c0.w, "w1": c1.w}
+        return a, n0, n1, scalars
 
-    def _correct(self, i, ai, n0i, n1i):
-        return self.grid.backend.evaluate(self.CORRECT, {"ai": ai, "dt": self.dt,
-                                                         "phi2": self.factors(i)[2],
-                                                         "n1i": n1i, "n0i": n0i}, out=n1i)
+    def _correct_vars(self, i, ai, n0i, n1i, scalars):
+        """(update text, variables) of the corrector of component i."""
+        v = {"ai": ai, "dt": self.dt, "phi2": self.factors(i)[2], "n1i": n1i, "n0i": n0i}
+        if scalars is not None and i == scalars["index"]:
+            v.update(phi1=self.factors(i)[1], **{k: scalars[k] for k in ("g0", "gs", "g1", "w0", "w1")})
+            return self.CORRECT_COUPLED, v
+        return self.CORRECT, v
+
+    def _correct(self, i, ai, n0i, n1i, scalars=None):
+        text, v = self._correct_vars(i, ai, n0i, n1i, scalars)
+        return self.grid.backend.evaluate(text, v, out=n1i)
 
     def _advance(self, state, t, nonlinear):
-        a, n0, n1 = self._stages(state, t, nonlinear)
-        return [self._correct(i, ai, n0i, n1i) for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
+        a, n0, n1, sc = self._stages(state, t, nonlinear)
+        return [self._correct(i, ai, n0i, n1i, sc) for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
 
 
 class AdaptiveETDRK2(ETDRK2):
     """ETDRK2 with its embedded first-order (ETD Euler) solution as error estimate.
 
     The difference of the two is ``E = dt phi2 (N(a) - N(u))`` (``ERROR``), available at no
-    extra right-hand side.  The error of a step is ``max_i RMS(E_i) / RMS(rho)`` over the
+    extra right-hand side; with a coupling, the difference of the corrector and the predictor
+    (whose coupled mode is implicit Euler, so the estimate stays bounded where an explicit
+    Euler's would not).  The error of a step is ``max_i RMS(E_i) / RMS(rho)`` over the
     fields (RMS over the box, by Parseval); a step is accepted when it is <= ``tol``.  The next
     step is ``dt * clip(0.9 (tol/err)^(1/2), 0.2, 1.5)`` (no growth right after a rejection),
     at most ``dt_max``.
@@ -156,6 +252,8 @@ class AdaptiveETDRK2(ETDRK2):
     name = "adaptive"
     adaptive = True
     ERROR = "dt * phi2 * (n1i - n0i)"
+    # with a coupling: the corrector minus the predictor, whose coupled mode is implicit Euler
+    ERROR_COUPLED = ETDRK2.CORRECT_COUPLED.replace("ai + ", "", 1)
 
     def __init__(self, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8):
         self.tol, self.dt_max, self.dt_min = float(tol), float(dt_max), float(dt_min)
@@ -167,12 +265,13 @@ class AdaptiveETDRK2(ETDRK2):
         """One trial step of ``dt`` (default ``dt_next``); sets ``dt_next`` from its error."""
         self.set_dt(self.dt_next if dt is None else dt)
         dt, g, ev = self.dt, self.grid, self.grid.backend.evaluate
-        a, n0, n1 = self._stages(state, t, nonlinear)
+        a, n0, n1, sc = self._stages(state, t, nonlinear)
         new, err2 = [], 0.0
         for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1)):
-            diff = ev(self.ERROR, {"dt": dt, "phi2": self.factors(i)[2], "n1i": n1i, "n0i": n0i})
+            text, v = self._correct_vars(i, ai, n0i, n1i, sc)
+            diff = ev(self.ERROR if text is self.CORRECT else self.ERROR_COUPLED, v)
             err2 = max(err2, g.spectral_sum_squares(diff))
-            new.append(self._correct(i, ai, n0i, n1i))
+            new.append(ev(text, v, out=n1i))
         scale = max(g.spectral_sum_squares(state[0]), 1e-300)
         err = (err2 / scale) ** 0.5
         ratio = err / self.tol
