@@ -356,6 +356,15 @@ class Grid:
         """L2 norm sqrt(Int a^2 dV) over the box."""
         return self.integral(a * a, layout) ** 0.5
 
+    def spectral_integrals(self, *u_hats):
+        """The integrals over the box of the fields whose spectral coefficients are given
+        (their mean, the k = 0 coefficient, times the box volume), in one reduction."""
+        owner = all(sl.start == 0 for sl in self.spectral_slices)
+        local = [float(u[0, 0, 0].real) if owner else 0.0 for u in u_hats]
+        # one rank holds k = 0, the others add zeros: the sum is exact on any rank count
+        total = self.comm.allreduce(local, op=_add_lists) if self.size > 1 else local
+        return [m * self.volume for m in total]
+
     def spectral_sum_squares(self, u_hat):
         """sum over all modes of |u_hat|^2 (= mean of u^2 by Parseval), Hermitian pairs counted."""
         xp = self.xp
@@ -367,3 +376,8 @@ class Grid:
         """True on every rank when ``a`` is finite on every rank."""
         ok = bool(self.xp.all(self.xp.isfinite(a)))
         return self.comm.allreduce(ok, op=_comm.LAND)
+
+
+def _add_lists(a, b):
+    """Element-wise sum of two lists of floats (a reduction operator for ``allreduce``)."""
+    return [x + y for x, y in zip(a, b)]

@@ -38,6 +38,7 @@ import logging
 from dataclasses import dataclass, field
 
 from phagompi.core.kernels import expressions, jit
+from phagompi.core.timesteppers import Coupling, Rhs
 from phagompi.physics import terms
 from phagompi.physics.static_fields import interface_width
 
@@ -72,12 +73,14 @@ class Parameters:
     tau: float = 10.0
     surface_tension_correction: bool = False
     projector_eps: float = 1e-3
+    constraint: str = "implicit"    # how the integrator treats delta's mu (Int rho - V0)
 
     @classmethod
-    def from_scene(cls, m):
+    def from_scene(cls, m, numerics=None):
         return cls(alpha=m["alpha"], mu=m["mu"], D_rho=m["D_rho"], D_p=m["D_p"], tau=m["tau"],
                    surface_tension_correction=m["surface_tension_correction"],
-                   projector_eps=m["projector_eps"])
+                   projector_eps=m["projector_eps"],
+                   constraint=(numerics or {}).get("constraint", "implicit"))
 
 
 class PhagocytosisModel:
@@ -222,6 +225,14 @@ class PhagocytosisModel:
         """delta[rho] = 1/2 + mu (Int rho - V0)."""
         return 0.5 + self.params.mu * (self.grid.integral(rho) - self.V0)
 
+    @property
+    def implicit_constraint(self):
+        """True when the integrator treats the volume constraint (``constraint = "implicit"``,
+        mu > 0): the right-hand side then holds the terms at delta = 1/2 and a
+        :class:`~phagompi.core.timesteppers.Coupling` with the stiff rank-one rest
+        -mu w (Int rho - V0), w = rho (1 - rho)."""
+        return self.params.constraint == "implicit" and self.params.mu > 0
+
     def actin_source_and_sink(self, grad_rho, p):
         """The three components of -sum_b beta_b Psi_b P_b(grad rho) - (sum_b Phi_b^2) p
         (:data:`terms.ACTIN_SOURCE`, :data:`terms.ACTIN_SINK`; -p/tau is in the linear part),
@@ -282,10 +293,27 @@ class PhagocytosisModel:
         rho, grad_rho, p = self.fields(state, work)
         scratch = work[4 + 3 * self.evolve_actin]
         v = self._variables
-        v["delta"] = self.volume_constraint(rho)
         out = [g.empty_spectral() for _ in state]
-        if self._loop is not None and self._fused(scratch, out):
-            return out
+        if self.implicit_constraint:
+            # w = rho (1 - rho) before rho's array is reused; delta = 1/2, the rest goes to
+            # the integrator as the Coupling
+            v["delta"] = 0.5
+            w_hat = g.forward(g.backend.evaluate(terms.DOUBLE_WELL_WEIGHT, v, out=scratch),
+                              overwrite_input=True)
+            out = Rhs(out)
+        else:
+            v["delta"] = self.volume_constraint(rho)
+        if not (self._loop is not None and self._fused(scratch, out)):
+            self._separate_passes(state, grad_rho, scratch, out)
+        if self.implicit_constraint:
+            integral, source, weight = g.spectral_integrals(state[0], out[0], w_hat)
+            out.coupling = Coupling(0, self.params.mu, w_hat, integral - self.V0, source, weight)
+        return out
+
+    def _separate_passes(self, state, grad_rho, scratch, out):
+        """The element-wise terms pass by pass (numexpr, CUDA, or where the fused loop does
+        not apply), each into ``scratch`` and then transformed into ``out``."""
+        g, v = self.grid, self._variables
         g.backend.evaluate(self._rho_text, v, out=scratch)
         if self.params.surface_tension_correction:
             scratch += terms.surface_tension_correction(g, self.ops.ik, state[0], grad_rho,
@@ -299,4 +327,3 @@ class PhagocytosisModel:
                     continue
                 g.backend.evaluate(text, v, out=scratch)
                 g.forward(scratch, out[1 + i], overwrite_input=True)
-        return out

@@ -77,6 +77,8 @@ SECTIONS = {
         "backend": ("choice", "numpy", ("numpy", "cupy"), None, "array backend"),
         "dealias": ("choice", "none", ("none", "2/3", "3/2"), None, "dealiasing"),
         "decomposition": ("choice", "pencil", ("pencil", "slab"), None, "MPI decomposition"),
+        "constraint": ("choice", "implicit", ("implicit", "explicit"), None,
+                       "volume constraint: linearly implicit (no step limit) or explicit"),
         "reference": ("choice", "auto", ("auto", "none"), None, "A_full reference run"),
         "reference_t_max": ("num", 200.0, 0.0, 1e5, "longest reference run, s"),
         "reference_dt": ("num", 0.02, 1e-6, 10.0, "time step of the reference run (ETDRK2), s"),
