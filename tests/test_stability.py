@@ -1,7 +1,8 @@
 """Hard cases for the time integrators, at a coarse grid (32^3 or 32x32x40, dx 0.8, t = 2 s).
 
 For each: the adaptive scheme finishes with the volume within 1 % and rho in [-0.05, 1.05];
-each fixed-dt scheme at dt = 0.02 either matches the adaptive run (overlap and P within 3 %) or
+each fixed-dt scheme at dt = 0.1 (five times the step the explicit volume constraint allowed)
+either matches the adaptive run (overlap and P within 3 %) or
 stops with the clear instability message.
 """
 
@@ -33,7 +34,7 @@ CASES = {
 }
 
 
-def run(overrides, scheme, dt=0.02, tol=1e-4, t_end=2.0):
+def run(overrides, scheme, dt=0.1, tol=1e-4, t_end=2.0):
     scene = load_scene("demo", BASE + overrides + [f"time.scheme={scheme}", f"time.dt={dt}",
                                                     f"time.tol={tol}"])
     problem = build(scene)
@@ -66,5 +67,14 @@ def test_hard_case(case):
 
 
 def test_stiff_volume_constraint_blows_up_at_a_large_fixed_dt_with_a_clear_message():
+    """The explicit constraint (the old scheme) at mu 1: 4 pi r_c^2 sqrt(2 D_rho) mu dt >> 2."""
     with pytest.raises(Unstable, match=r"unstable at t = .* try time\.dt ="):
-        run(["model.mu=1.0"], "paper", dt=0.05)
+        run(["model.mu=1.0", "numerics.constraint=explicit"], "paper", dt=0.05)
+
+
+@pytest.mark.parametrize("scheme", ["paper", "etdrk2"])
+def test_stiff_volume_constraint_implicit_holds_the_volume_at_a_large_step(scheme):
+    """The same case with the constraint implicit (the default) at twice that step."""
+    rows, problem = run(["model.mu=1.0"], scheme, dt=0.1)
+    for r in rows:
+        assert abs(r["volume"] / problem.model.V0 - 1) <= 1e-3, (scheme, r["t"])

@@ -1,0 +1,103 @@
+"""The volume constraint treated linearly implicitly (issue 13).
+
+* On a problem with a known answer -- du/dt = D Lap u - g w (Int u - I0) with w = 1 -- the
+  excess e = Int u - I0 decays as exp(-g W t): `paper` converges to it at first order,
+  `etdrk2` at second order, and both stay bounded and decaying at g W dt = 200, where an
+  explicit treatment multiplies e by (1 - g W dt) per step.
+* On the demo (r_c 10, mu 0.02: g W is about 25/s, so the explicit constraint is stable only
+  to dt of about 0.08 s): at dt 0.1 the explicit treatment blows up, the implicit one holds the
+  volume, and `etdrk2` converges at second order in the overlap, `paper` at first.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from phagompi.core.grid import Grid
+from phagompi.core.timesteppers import Coupling, Rhs, make_integrator
+from phagompi.physics.observables import Observables
+from phagompi.setup.build import build
+from phagompi.setup.scene import load_scene
+from phagompi.simulation.callbacks import standard_simulation
+from phagompi.simulation.loop import Unstable
+
+pytestmark = pytest.mark.mpi
+
+
+def _toy(g_gain, D=0.1):
+    """A grid, the initial spectral state and the right-hand side of the toy problem."""
+    grid = Grid((8, 8, 8), 1.0)
+    x = grid.coordinates()
+    u = 1.0 + 0.3 * np.cos(2 * math.pi * x[0] / 8.0) + 0.0 * x[1]
+    u_hat = grid.forward(u)
+    w_hat = grid.forward(np.ones(grid.physical.shape))
+    I0 = grid.spectral_integrals(u_hat)[0] - 5.0         # e(0) = 5
+
+    def N(state, t):
+        integral, weight = grid.spectral_integrals(state[0], w_hat)
+        return Rhs([grid.zeros_spectral()], Coupling(0, g_gain, w_hat, integral - I0, 0.0, weight))
+    return grid, [u_hat], N, I0, [(D, 0.0)]
+
+
+def _excess(grid, scheme, g_gain, dt, t_end):
+    grid, state, N, I0, lin = _toy(g_gain)
+    integ = make_integrator(scheme, grid, lin, dt)
+    es = []
+    for k in range(int(round(t_end / dt))):
+        state = integ.step(state, k * dt, N).state
+        es.append(grid.spectral_integrals(state[0])[0] - I0)
+    return es
+
+
+@pytest.mark.parametrize("scheme,order", [("paper", 1), ("etdrk2", 2)])
+def test_coupling_converges_at_the_scheme_order(scheme, order):
+    g_gain = 0.002                                  # g W = 0.002 * 512 = 1.024 / s
+    W = 512.0
+    exact = 5.0 * math.exp(-g_gain * W * 1.0)
+    errs = [abs(_excess(None, scheme, g_gain, dt, 1.0)[-1] - exact) for dt in (0.1, 0.05, 0.025)]
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
+    assert all(abs(o - order) < 0.15 for o in orders), (scheme, errs, orders)
+
+
+@pytest.mark.parametrize("scheme", ["paper", "etdrk2"])
+def test_coupling_is_stable_far_beyond_the_explicit_limit(scheme):
+    g_gain = 0.02                                   # g W dt = 0.02 * 512 * 20 = 204.8
+    es = _excess(None, scheme, g_gain, 20.0, 400.0)
+    mags = [abs(e) for e in es]
+    above = [m for m in [5.0] + mags if m > 1e-8]      # down to round-off (Int over 512 um^3)
+    assert all(b < a for a, b in zip(above, above[1:])), mags[:5]
+    assert mags[-1] < 5.0 * 0.99 ** 20
+
+
+DEMO = ["numerics.reference=none", "output.checkpoint_every=0", "time.output_every=0.5",
+        "model.static_relax_time=1.0"]
+
+
+def _demo(scheme, dt, extra=(), t_end=3.0):
+    scene = load_scene("demo", DEMO + list(extra) + [f"time.scheme={scheme}", f"time.dt={dt}"])
+    problem = build(scene)
+    integ = make_integrator(scheme, problem.grid, problem.model.linear_coefficients(), dt)
+    obs = Observables(problem, {0: 1.0})
+    sim = standard_simulation(problem, integ, t_end, 0.5, obs)
+    sim.run()
+    return sim.callback("observables").rows, problem.model.V0
+
+
+def test_explicit_constraint_blows_up_at_dt_0_1_where_the_implicit_one_holds():
+    with pytest.raises(Unstable):
+        _demo("paper", 0.1, ["numerics.constraint=explicit"], t_end=6.0)
+    rows, V0 = _demo("paper", 0.1, t_end=6.0)
+    assert max(abs(r["volume"] / V0 - 1) for r in rows) < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheme,order", [("paper", 1), ("etdrk2", 2)])
+def test_implicit_constraint_converges_at_the_scheme_order_on_the_demo(scheme, order):
+    dts = (0.1, 0.05, 0.025, 0.00625)
+    runs = [_demo(scheme, dt)[0] for dt in dts]
+    ref = runs[-1]
+    errs = [max(abs(a["overlap"] - b["overlap"]) for a, b in zip(r, ref)) for r in runs[:-1]]
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(len(errs) - 1)]
+    # the finest pair is closest to the reference: the observed order there is inflated
+    assert abs(orders[0] - order) < 0.35, (scheme, errs, orders)
