@@ -1,7 +1,6 @@
 """Checkpoints, exact restarts, refusals, signals and ParaView snapshots."""
 
 import csv
-import os
 import signal
 import subprocess
 import sys
@@ -139,9 +138,14 @@ def cli(*args, env=None):
 def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):
     out = tmp_path / "run"
     sets = sum((["--set", s] for s in SMALL + ["time.t_end=2"]), [])
-    env = dict(os.environ, PHAGOMPI_TEST_SIGKILL_IN_CHECKPOINT="2")
-    r = subprocess.run(cli("run", "demo", "--out", str(out), *sets), env=env, capture_output=True,
-                       text=True, timeout=300)
+    # the private test hook of phagompi.commands.run: SIGKILL inside the second checkpoint write
+    script = ("import os, signal, sys\n"
+              "from phagompi.commands import cli, run\n"
+              "run._checkpoint_fault = lambda n: ((lambda: os.kill(os.getpid(), signal.SIGKILL))\n"
+              "                                   if n == 2 else None)\n"
+              "sys.exit(cli.main(sys.argv[1:]))\n")
+    r = subprocess.run([sys.executable, "-c", script, "run", "demo", "--out", str(out), *sets],
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == -signal.SIGKILL
     names = [p.name for p in (out / "checkpoints").iterdir()]
     assert any(n.endswith(".tmp") for n in names)          # the interrupted write

@@ -1,5 +1,5 @@
-"""``phagompi plot``: figures of run directories (A(t), P(t), Delta A(t), uptake map, 3D picture,
-cross-section).
+"""Figures of run directories (A(t), P(t), Delta A(t), uptake map, 3D picture, cross-section);
+the ``phagompi plot`` command is :mod:`phagompi.commands.plot`.
 
 Every ``plot_*`` function can be called from Python: it draws into ``ax`` (or a new
 :class:`matplotlib.figure.Figure`, no pyplot, so no display is needed) and returns the figure.
@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy
 
+from phagompi.io.rundir import observables_arrays
+
 KINDS = ("A", "P", "deltaA", "uptake", "snapshot", "section")
 SUCCESS = ("ok", "done")
 NICE = {"model.alpha": r"$\alpha$", "model.beta": r"$\beta$", "model.kappa": r"$\kappa$",
@@ -26,15 +28,10 @@ NICE = {"model.alpha": r"$\alpha$", "model.beta": r"$\beta$", "model.kappa": r"$
 
 def load_observables(directory):
     """observables.csv of a run as {column: array}; ValueError when it is missing or empty."""
-    path = Path(directory) / "observables.csv"
-    if not path.is_file():
-        raise ValueError(f"{directory}: no observables.csv (not a phagompi run directory)")
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        raise ValueError(f"{path}: has no data rows")
-    return {k: numpy.array([float(r[k]) if r[k] not in ("", None) else math.nan for r in rows])
-            for k in rows[0]}
+    columns = observables_arrays(directory)
+    if not len(next(iter(columns.values()))):
+        raise ValueError(f"{Path(directory) / 'observables.csv'}: has no data rows")
+    return columns
 
 
 def load_scene(directory):
@@ -543,47 +540,3 @@ def make_plots(dirs, kind="all", out=None, formats=("png",), label=None, referen
 
 def _prefixed(directory, name, count):
     return f"{Path(directory).resolve().name}-{name}" if count > 1 else name
-
-
-def _view(text):
-    try:
-        elev, azim = (float(x) for x in text.split(","))
-    except ValueError:
-        raise ValueError(f"--view {text!r}: expected ELEV,AZIM in degrees, e.g. 25,-60") from None
-    return elev, azim
-
-
-def cmd_plot(args):
-    from mpi4py import MPI
-
-    if MPI.COMM_WORLD.Get_rank() != 0:
-        return 0                       # plotting is serial: rank 0 draws, the others wait out
-    paths = make_plots(args.dirs, args.kind, args.out, tuple(args.format.split(",")), args.label,
-                       args.reference, args.loglog, args.time, args.index, _view(args.view),
-                       args.plane, args.dpi)
-    for p in paths:
-        print(f"wrote {p}", flush=True)
-    return 0
-
-
-def add_parser(sub):
-    """The ``plot`` subcommand of ``phagompi``."""
-    p = sub.add_parser("plot", help="figures of run directories: A(t), P(t), Delta A(t), uptake "
-                       "map, 3D picture, cross-section")
-    p.add_argument("dirs", nargs="+", metavar="DIR", help="run directories (or a sweep directory)")
-    p.add_argument("--kind", default="all", help=f"{', '.join(KINDS)} or all (default: all that apply)")
-    p.add_argument("--out", default=None,
-                   help="where to write (default: DIR/plots for one DIR, ./plots for several)")
-    p.add_argument("--format", default="png", help="comma-separated: png, pdf, svg (default png)")
-    p.add_argument("--dpi", type=int, default=170)
-    p.add_argument("--label", default=None, metavar="KEY",
-                   help="legend by this scene key (e.g. model.alpha) instead of the differing ones")
-    p.add_argument("--reference", default=None, metavar="DIR", help="deltaA: the run to subtract")
-    p.add_argument("--loglog", action="store_true", help="A: logarithmic axes")
-    p.add_argument("--time", type=float, default=None, help="snapshot/section: nearest time, s")
-    p.add_argument("--index", type=int, default=None,
-                   help="snapshot/section: snapshot number k of snap_<k>.h5 (negative: from the end)")
-    p.add_argument("--view", default="25,-60", metavar="ELEV,AZIM", help="snapshot: camera, degrees")
-    p.add_argument("--plane", default="auto", help="section: auto (through the particle axis), xz, yz, xy")
-    p.set_defaults(func=cmd_plot)
-    return p

@@ -159,7 +159,7 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
             rss = comm.allreduce(peak_rss_mb(), op=_comm.MAX)
             floor = transform_floor(grid, nb, nf, repeat=repeat_floor)
             step = 1e3 * statistics.median(times)
-            layout = f"{decomposition} {'x'.join(map(str, grid._fft.subcomm_sizes()))}"
+            layout = f"{decomposition} {'x'.join(map(str, grid.process_grid))}"
             rows.append(dict(n=n, scheme=scheme, dtype=dtype, ranks=comm.Get_size(), threads=threads,
                              layout=layout, step_ms=step, min_ms=1e3 * min(times), floor_ms=floor,
                              ratio=step / floor, rss_mb=rss, backward=nb, forward=nf))

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 from mpi4py import MPI
 
-
-def _print0(*args, **kw):
-    if MPI.COMM_WORLD.Get_rank() == 0:
-        print(*args, **kw, flush=True)
+from phagompi.commands import plot, reduced, sweep
+from phagompi.core.backend import DTYPES
+from phagompi.core.comm import print0
+from phagompi.core.fft import DECOMPOSITIONS
 
 
 def cmd_info(args):
@@ -24,11 +23,11 @@ def cmd_info(args):
 
     comm = MPI.COMM_WORLD
     g = Grid(args.n, args.dx)
-    _print0(f"phagompi {__version__}")
-    _print0(f"python {sys.version.split()[0]}, numpy {numpy.__version__}, mpi4py {mpi4py.__version__}, "
+    print0(f"phagompi {__version__}")
+    print0(f"python {sys.version.split()[0]}, numpy {numpy.__version__}, mpi4py {mpi4py.__version__}, "
             f"h5py {h5py.__version__} (parallel HDF5: {h5py.get_config().mpi})")
-    _print0(f"MPI: {MPI.Get_library_version().splitlines()[0].strip()}, {comm.Get_size()} rank(s)")
-    _print0(g.describe())
+    print0(f"MPI: {MPI.Get_library_version().splitlines()[0].strip()}, {comm.Get_size()} rank(s)")
+    print0(g.describe())
     blocks = comm.gather((g.real.offset, g.real.shape, g.spectral_slices), root=0)
     if comm.Get_rank() == 0:
         for r, (off, shape, spec) in enumerate(blocks):
@@ -42,11 +41,11 @@ def cmd_bench_fft(args):
 
     rows = time_transforms(args.n, repeat=args.repeat, dtypes=args.dtype,
                            decompositions=args.decomposition)
-    _print0(f"forward+backward real-to-complex transform, {MPI.COMM_WORLD.Get_size()} rank(s), "
+    print0(f"forward+backward real-to-complex transform, {MPI.COMM_WORLD.Get_size()} rank(s), "
             f"median of {args.repeat}")
-    _print0(f"{'n':>6} {'dtype':>8} {'decomp':>7} {'ms (median)':>12} {'ms (min)':>9}")
+    print0(f"{'n':>6} {'dtype':>8} {'decomp':>7} {'ms (median)':>12} {'ms (min)':>9}")
     for r in rows:
-        _print0(f"{r['n']:>6} {r['dtype']:>8} {r['decomposition']:>7} {r['median_ms']:12.1f} "
+        print0(f"{r['n']:>6} {r['dtype']:>8} {r['decomposition']:>7} {r['median_ms']:12.1f} "
                 f"{r['min_ms']:9.1f}")
     return 0
 
@@ -56,13 +55,13 @@ def cmd_bench_step(args):
 
     rows = time_steps(args.n, steps=args.steps, scheme=args.scheme, dtypes=args.dtype,
                       threads=args.threads, decomposition=args.decomposition)
-    _print0(f"one {args.scheme} step of the sphere scene (box 102.4 um), median of {args.steps}; "
+    print0(f"one {args.scheme} step of the sphere scene (box 102.4 um), median of {args.steps}; "
             "FFT floor = the step's own transforms run bare on the same grid; RSS = peak, max "
             "over ranks")
-    _print0(f"{'n':>5} {'ranks':>5} {'layout':>12} {'threads':>7} {'dtype':>8} {'ms/step':>9} "
+    print0(f"{'n':>5} {'ranks':>5} {'layout':>12} {'threads':>7} {'dtype':>8} {'ms/step':>9} "
             f"{'FFT floor':>9} {'ratio':>6} {'peak RSS MB':>11} {'transforms':>10}")
     for r in rows:
-        _print0(f"{r['n']:>5} {r['ranks']:>5} {r['layout']:>12} {r['threads']:>7} {r['dtype']:>8} "
+        print0(f"{r['n']:>5} {r['ranks']:>5} {r['layout']:>12} {r['threads']:>7} {r['dtype']:>8} "
                 f"{r['step_ms']:9.1f} {r['floor_ms']:9.1f} {r['ratio']:6.2f} {r['rss_mb']:11.0f} "
                 f"{r['backward']:>4}b+{r['forward']}f")
     if args.csv and MPI.COMM_WORLD.Get_rank() == 0:
@@ -87,7 +86,7 @@ def cmd_bench_checkpoint(args):
     d = comm.bcast(tempfile.mkdtemp(prefix="phagompi-bench-", dir=args.dir) if comm.Get_rank() == 0
                    else None, root=0)
     r = time_checkpoint(args.n, d, repeat=args.repeat)
-    _print0(f"checkpoint of the sphere scene at {r['n']}^3 on {r['ranks']} rank(s): write "
+    print0(f"checkpoint of the sphere scene at {r['n']}^3 on {r['ranks']} rank(s): write "
             f"{r['write_s']:.2f} s, read+verify {r['read_s']:.2f} s, {r['size_mb']:.0f} MB (median of "
             f"{args.repeat}, in {d})")
     if comm.Get_rank() == 0:
@@ -99,8 +98,8 @@ def cmd_bench_checkpoint(args):
 def cmd_bench_wp(args):
     from phagompi.commands import workprecision as wp
 
-    res = wp.study(quick=args.quick, log=_print0)
-    _print0(wp.table(res))
+    res = wp.study(quick=args.quick, log=print0)
+    print0(wp.table(res))
     if MPI.COMM_WORLD.Get_rank() == 0:
         if args.json:
             wp.write_json(res, args.json)
@@ -111,35 +110,6 @@ def cmd_bench_wp(args):
     return 0
 
 
-def cmd_check_core(args):
-    """Until the model lands: an honest check of the distributed core (diffusion of a mode)."""
-    import numpy as np
-
-    from phagompi.core.grid import Grid
-    from phagompi.core.operators import Operators
-
-    g = Grid(args.n, 0.8)
-    ops = Operators(g)
-    x, y, z = g.coordinates()
-    L = g.lengths
-    u = 1.0 + np.cos(2 * np.pi * x / L[0]) * np.cos(2 * np.pi * 2 * y / L[1]) + 0 * z
-    k2 = (2 * np.pi / L[0]) ** 2 + (2 * np.pi * 2 / L[1]) ** 2
-    D, dt, steps = 0.5, 0.05, 40
-    prop = ops.diffusion_propagator(D, dt)
-    u_hat = g.forward(u)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        u_hat *= prop
-    t = dt * steps
-    got = g.backward(u_hat)
-    exact = 1.0 + np.exp(-D * k2 * t) * (u - 1.0)
-    _print0(g.describe())
-    _print0(f"diffusion D={D} of a cos mode to t={t}: max error {g.norm_inf(got - exact):.2e}, "
-            f"Int u = {g.integral(got):.6f} (box volume {g.volume:.6f}), "
-            f"{(time.perf_counter() - t0) * 1e3:.1f} ms")
-    return 0
-
-
 def cmd_scenes(args):
     import tomllib
 
@@ -147,27 +117,36 @@ def cmd_scenes(args):
 
     for name in builtin_names():
         desc = tomllib.loads(builtin_text(name)).get("description", "")
-        _print0(f"{name:16s} {desc}")
+        print0(f"{name:16s} {desc}")
     return 0
 
 
 def cmd_run(args):
-    from phagompi.commands.run import run_scene
+    from phagompi import api
 
-    return run_scene(args.scene, args.set, args.out, overwrite=args.overwrite)
+    return api.run(args.scene, args.out, overrides=_sets(args), overwrite=args.overwrite).status
 
 
 def cmd_resume(args):
-    from phagompi.commands.run import resume_run
+    from phagompi import api
 
-    return resume_run(args.directory, args.set, checkpoint=args.checkpoint)
+    return api.resume(args.directory, overrides=_sets(args), checkpoint=args.checkpoint).status
+
+
+def _sets(args):
+    """The --set overrides, with --threads as numerics.threads."""
+    return args.set + ([f"numerics.threads={args.threads}"] if args.threads is not None else [])
 
 
 def cmd_inspect(args):
     from phagompi.io.inspect import describe_file
 
-    _print0(describe_file(args.file))
+    print0(describe_file(args.file))
     return 0
+
+
+THREADS_HELP = ("FFTW and numexpr threads per rank (= --set numerics.threads=T; default "
+                "$PHAGOMPI_THREADS, else 1)")
 
 
 def build_parser():
@@ -184,18 +163,18 @@ def build_parser():
     f = bsub.add_parser("fft", help="time a forward+backward transform")
     f.add_argument("--n", type=int, nargs="+", default=[128])
     f.add_argument("--repeat", type=int, default=5)
-    f.add_argument("--dtype", nargs="+", default=["float64"], choices=["float64", "float32"])
-    f.add_argument("--decomposition", nargs="+", default=["pencil"], choices=["pencil", "slab"])
+    f.add_argument("--dtype", nargs="+", default=["float64"], choices=list(DTYPES))
+    f.add_argument("--decomposition", nargs="+", default=["pencil"], choices=list(DECOMPOSITIONS))
     f.set_defaults(func=cmd_bench_fft)
 
     st = bsub.add_parser("step", help="time one model step against its FFT floor")
     st.add_argument("--n", type=int, nargs="+", default=[64])
     st.add_argument("--steps", type=int, default=10)
     st.add_argument("--scheme", default="paper", choices=["paper", "etdrk2"])
-    st.add_argument("--dtype", nargs="+", default=["float64"], choices=["float64", "float32"])
+    st.add_argument("--dtype", nargs="+", default=["float64"], choices=list(DTYPES))
     st.add_argument("--threads", type=int, default=1,
                     help="FFTW and numexpr threads per rank (default 1)")
-    st.add_argument("--decomposition", default="pencil", choices=["pencil", "slab"])
+    st.add_argument("--decomposition", default="pencil", choices=list(DECOMPOSITIONS))
     st.add_argument("--csv", default=None, help="append the rows to this CSV file")
     st.set_defaults(func=cmd_bench_step)
 
@@ -211,10 +190,6 @@ def build_parser():
     w.add_argument("--plot", default=None, help="PNG path")
     w.set_defaults(func=cmd_bench_wp)
 
-    d = sub.add_parser("check-core", help="diffusion of a cosine mode against its exact solution")
-    d.add_argument("--n", type=int, default=32)
-    d.set_defaults(func=cmd_check_core)
-
     r = sub.add_parser("run", help="run a scene (a TOML file or a built-in name; default: demo)")
     r.add_argument("scene", nargs="?", default=None)
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -222,13 +197,15 @@ def build_parser():
     r.add_argument("--out", default=None, help="output directory (default: out/SCENE_NAME)")
     r.add_argument("--overwrite", action="store_true",
                    help="replace the outputs of an earlier run in --out")
+    r.add_argument("--threads", type=int, default=None, metavar="T", help=THREADS_HELP)
     r.set_defaults(func=cmd_run)
 
     rs = sub.add_parser("resume", help="continue a run from its newest valid checkpoint")
     rs.add_argument("directory")
     rs.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="time.t_end, time.progress_every or output.* only")
+                    help="time.t_end, time.progress_every, numerics.threads or output.* only")
     rs.add_argument("--checkpoint", default=None, help="a named checkpoint file instead")
+    rs.add_argument("--threads", type=int, default=None, metavar="T", help=THREADS_HELP)
     rs.set_defaults(func=cmd_resume)
 
     ins = sub.add_parser("inspect", help="what a checkpoint or snapshot file holds")
@@ -237,10 +214,8 @@ def build_parser():
 
     sc = sub.add_parser("scenes", help="list the built-in scenes")
     sc.set_defaults(func=cmd_scenes)
-    from phagompi.analysis.plotting import add_parser as _add_plot; _add_plot(sub)
-    from phagompi.reduced.run import add_parser as _add_reduced; _add_reduced(sub)
-    from phagompi.reduced.compare3d import add_parser as _add_vs3d; _add_vs3d(sub)
-    from phagompi.commands.sweep import add_parser as _add_sweep; _add_sweep(sub)
+    for command in (plot, reduced, sweep):
+        command.add_parser(sub)
     return p
 
 
@@ -259,7 +234,7 @@ def main(argv=None):
         return status
     except (ValueError, OSError) as exc:
         # bad input (raised alike on every rank): one line naming the field, exit status 2
-        _print0(f"phagompi: error: {exc}", file=sys.stderr)
+        print0(f"phagompi: error: {exc}", file=sys.stderr)
         return 2
     except BaseException:
         if comm.Get_size() > 1:

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import signal
 import time
 from pathlib import Path
 
@@ -34,6 +32,12 @@ from phagompi.core.timesteppers import make_integrator
 EXIT_UNSTABLE = 3
 EXIT_INTERRUPTED = 4
 
+#: Test hook, never set in production: ``callable(n) -> callable or None``, asked before the
+#: n-th checkpoint write of this process for a ``kill_hook`` that
+#: :func:`~phagompi.io.checkpoint.write_checkpoint` calls after each state dataset (the
+#: SIGKILL-during-a-write test of ``tests/test_checkpoint.py`` sets it in its subprocess).
+_checkpoint_fault = None
+
 
 class Logger:
     """Rank 0 prints and appends to run.log."""
@@ -49,6 +53,11 @@ class Logger:
             if self._f is not None:
                 self._f.write(text + "\n")
                 self._f.flush()
+
+
+def default_out(scene):
+    """Where a run goes without ``--out``: ``out/<scene name>``."""
+    return Path("out") / scene["name"]
 
 
 def prepare_output(out, comm, overwrite):
@@ -96,7 +105,7 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     """``phagompi run``: a new run in ``out``; returns the exit status."""
     comm = MPI.COMM_WORLD if comm is None else comm
     scene = load_scene(source, overrides)          # validation before any heavy work
-    out = prepare_output(out or Path("out") / scene["name"], comm, overwrite)
+    out = prepare_output(out or default_out(scene), comm, overwrite)
     if comm.Get_rank() == 0:
         for old in list_checkpoints(out / "checkpoints"):
             old.unlink()                            # only with --overwrite: a new run
@@ -144,6 +153,10 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     return _execute(problem, out, full, log, header=header)
 
 
+_RESUMABLE = ("a resume may change only time.t_end, time.progress_every, numerics.threads and "
+              "output.*")
+
+
 def _resumed_scene(path, saved, overrides):
     """The checkpoint's scene with the allowed overrides; anything else refused."""
     raw = {k: v for k, v in copy.deepcopy(saved).items() if k != "origin"}
@@ -156,11 +169,9 @@ def _resumed_scene(path, saved, overrides):
         for key, value in keys.items():
             if (section, key) not in RESUMABLE and saved[section].get(key) != value:
                 raise CheckpointError(f"{path}: was written for {section}.{key} = "
-                                      f"{saved[section].get(key)!r}, not {value!r}; a resume may "
-                                      "change only time.t_end, time.progress_every and output.*")
+                                      f"{saved[section].get(key)!r}, not {value!r}; {_RESUMABLE}")
     if scene["particles"] != saved["particles"]:
-        raise CheckpointError(f"{path}: the particles differ from the checkpoint's; a resume may "
-                              "change only time.t_end, time.progress_every and output.*")
+        raise CheckpointError(f"{path}: the particles differ from the checkpoint's; {_RESUMABLE}")
     scene["origin"] = saved.get("origin", str(path))
     return scene
 
@@ -171,12 +182,18 @@ def _status(out, comm, word):
         (out / "run.status").write_text(word + "\n")
 
 
+def integrator_for(problem):
+    """The scene's time integrator (time.scheme, dt, tol) for the problem's linear part."""
+    t = problem.scene["time"]
+    return make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
+                           tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
+
+
 def _execute(problem, out, full, log, header=None):
     comm = problem.grid.comm
     scene = problem.scene
     t, o = scene["time"], scene["output"]
-    integ = make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
-                            tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
+    integ = integrator_for(problem)
     if header is not None and "dt_next" in header and getattr(integ, "adaptive", False):
         integ.dt_next = float(header["dt_next"])
     obs = Observables(problem, full)
@@ -193,14 +210,11 @@ def _execute(problem, out, full, log, header=None):
         sim.snapshots = SnapshotWriter(out, problem, o["snapshot_every"], start_index=0)
         sim.snapshots.resume(snap_index)
         sim.snapshot_stride = max(1, int(round(o["snapshot_every"] / t["dt"])))
-    kill_at = int(os.environ.get("PHAGOMPI_TEST_SIGKILL_IN_CHECKPOINT", "0"))
     written = [0]
 
     def checkpointer(s):
         written[0] += 1
-        hook = None
-        if kill_at and written[0] == kill_at:
-            hook = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731 (test only)
+        hook = _checkpoint_fault(written[0]) if _checkpoint_fault is not None else None
         extra = {"a_full": json.dumps({str(k): v for k, v in full.items()}),
                  "snapshots": sim.snapshots.index if sim.snapshots is not None else 0}
         if getattr(s.integrator, "adaptive", False):

@@ -31,7 +31,9 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from phagompi.setup.scene import RESUMABLE, _parse_value, _toml_value, load_scene, read_toml, to_toml, toml_names
+from phagompi.core.comm import print0
+from phagompi.setup.scene import (RESUMABLE, load_scene, parse_value, read_toml, to_toml, toml_names,
+                                   toml_value)
 
 TOP_KEYS = {"name", "description", "base", "out", "set", "vary"}
 RANGE_KEYS = {"start", "stop", "num", "step"}
@@ -97,7 +99,7 @@ def load_sweep(source, overrides=(), out=None):
         if "=" not in item:
             raise SweepError(f"--set {item!r}: expected key=value")
         key, value = (s.strip() for s in item.split("=", 1))
-        value = _parse_value(value)
+        value = parse_value(value)
         if key.startswith("vary."):
             key = key[5:]
             fixed.pop(key, None)          # the command line wins: now varied
@@ -187,14 +189,14 @@ def expand(sweep):
     keys = list(sweep.vary)
     combos = list(itertools.product(*(sweep.vary[k] for k in keys)))
     width = max(3, len(str(len(combos) - 1)))
-    fixed = [f"{k}={_toml_value(v)}" for k, v in sweep.set.items()]
+    fixed = [f"{k}={toml_value(v)}" for k, v in sweep.set.items()]
     cases = []
     for i, combo in enumerate(combos):
         params = dict(zip(keys, combo))
         cid = f"c{i:0{width}d}" + "".join(f"-{k}={_id_value(v)}" for k, v in params.items())
         cid = re.sub(r"[^A-Za-z0-9._=+-]", "_", cid)
-        varied = [f"{k}={_toml_value(v)}" for k, v in params.items()]
-        overrides = [f"name={_toml_value(sweep.name + '-' + cid)}"] + fixed + varied
+        varied = [f"{k}={toml_value(v)}" for k, v in params.items()]
+        overrides = [f"name={toml_value(sweep.name + '-' + cid)}"] + fixed + varied
         resumable = [o for o in fixed + varied if o.split("=", 1)[0] in RESUMABLE_KEYS]
         cases.append(Case(i, cid, params, overrides, resumable))
     return cases
@@ -222,15 +224,15 @@ def sweep_toml(sweep):
     """The resolved sweep as TOML (loads again as a sweep file)."""
     def q(k):
         return json.dumps(k)
-    lines = [f"name = {_toml_value(sweep.name)}",
-             f"description = {_toml_value(sweep.description)}",
-             f"base = {_toml_value(sweep.base_source)}",
-             f"out = {_toml_value(str(sweep.out.resolve()))}",
+    lines = [f"name = {toml_value(sweep.name)}",
+             f"description = {toml_value(sweep.description)}",
+             f"base = {toml_value(sweep.base_source)}",
+             f"out = {toml_value(str(sweep.out.resolve()))}",
              f"# base scene fingerprint {fingerprint(sweep)}, {len(sweep.cases)} cases",
              "", "[set]"]
-    lines += [f"{q(k)} = {_toml_value(v)}" for k, v in sweep.set.items()]
+    lines += [f"{q(k)} = {toml_value(v)}" for k, v in sweep.set.items()]
     lines += ["", "[vary]"]
-    lines += [f"{q(k)} = {_toml_value(v)}" for k, v in sweep.vary.items()]
+    lines += [f"{q(k)} = {toml_value(v)}" for k, v in sweep.vary.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -396,7 +398,7 @@ def _num(v):
 
 
 def _cell(v):
-    return _toml_value(v) if isinstance(v, (bool, list)) else str(v)
+    return toml_value(v) if isinstance(v, (bool, list)) else str(v)
 
 
 def write_summary(sweep):
@@ -414,11 +416,6 @@ def write_summary(sweep):
 
 
 # ------------------------------------------------------------------------ running
-def _print(comm, *parts):
-    if comm.Get_rank() == 0:
-        print(*parts, flush=True)
-
-
 def prepare(sweep, comm, write=True):
     """Rank 0: check OUT/sweep.toml against this sweep (and write it); error raised on all ranks."""
     err = None
@@ -465,7 +462,7 @@ def run_case(sweep, case, action, comm, group=0):
                 except CheckpointError as exc:
                     if "no valid checkpoint" not in str(exc):
                         raise
-                    _print(comm, f"[sweep] {case.id}: {exc}; running it from the start")
+                    print0(f"[sweep] {case.id}: {exc}; running it from the start", comm=comm)
                     rc = run_scene(sweep.base_source, case.overrides, d, overwrite=True, comm=comm)
             else:
                 rc = run_scene(sweep.base_source, case.overrides, d, overwrite=True, comm=comm)
@@ -519,12 +516,12 @@ def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None):
         groups = size // group_size
         color = rank // group_size if rank < groups * group_size else MPI.UNDEFINED
         group_comm = comm.Split(color, rank)
-        _print(comm, f"[sweep] {sweep.name}: {n} cases, {len(todo)} to run, "
-                     f"{len(indices) - len(todo)} skipped (done or failed), {groups} group(s) of "
-                     f"{group_size} rank(s), out {sweep.out}")
+        print0(f"[sweep] {sweep.name}: {n} cases, {len(todo)} to run, "
+               f"{len(indices) - len(todo)} skipped (done or failed), {groups} group(s) of "
+               f"{group_size} rank(s), out {sweep.out}", comm=comm)
         if groups * group_size < size:
-            _print(comm, f"[sweep] ranks {groups * group_size}..{size - 1} stay idle ({size} "
-                         f"ranks are not a multiple of --group-size {group_size})")
+            print0(f"[sweep] ranks {groups * group_size}..{size - 1} stay idle ({size} "
+                   f"ranks are not a multiple of --group-size {group_size})", comm=comm)
         stopped = 0
         if group_comm != MPI.COMM_NULL:
             stopped = _run_group(sweep, todo[color::groups], action_of, group_comm, color, flag)
@@ -550,12 +547,12 @@ def _run_group(sweep, mine, action_of, comm, color, flag):
     """One group's cases in turn; returns 1 if a signal stopped it."""
     for k, i in enumerate(mine):
         if comm.allreduce(flag.seen(), op=MPI.MAX):
-            _print(comm, f"[sweep] group {color}: stopped by a signal; "
-                         f"{len(mine) - k} case(s) left pending")
+            print0(f"[sweep] group {color}: stopped by a signal; "
+                   f"{len(mine) - k} case(s) left pending", comm=comm)
             return 1
         c = sweep.cases[i]
-        _print(comm, f"[sweep] group {color}: case {c.id} ({k + 1}/{len(mine)} of this group): "
-                     f"{action_of[i]}")
+        print0(f"[sweep] group {color}: case {c.id} ({k + 1}/{len(mine)} of this group): "
+               f"{action_of[i]}", comm=comm)
         status = run_case(sweep, c, action_of[i], comm, group=color)
         if comm.Get_rank() == 0:
             row = write_summary(sweep)[i]
@@ -563,7 +560,7 @@ def _run_group(sweep, mine, action_of, comm, color, flag):
                   f"A_inf {row['A_inf'] or '-'} ({row['A_inf_flag'] or '-'}), {row['wall_s']} s",
                   flush=True)
         if status == "interrupted":
-            _print(comm, f"[sweep] group {color}: {len(mine) - k - 1} case(s) left pending")
+            print0(f"[sweep] group {color}: {len(mine) - k - 1} case(s) left pending", comm=comm)
             return 1
     return 0
 
@@ -608,7 +605,7 @@ def dry_run(sweep, retry_failed=False, case=None):
     lines = [f"sweep {sweep.name} ({sweep.origin}): base {sweep.base}, {len(sweep.cases)} cases, "
              f"out {sweep.out}"]
     if sweep.set:
-        lines.append("  fixed: " + ", ".join(f"{k}={_toml_value(v)}" for k, v in sweep.set.items()))
+        lines.append("  fixed: " + ", ".join(f"{k}={toml_value(v)}" for k, v in sweep.set.items()))
     w = max(len(r[1]) for r in rows) if rows else 4
     lines.append(f"{'#':>5}  {'case':{w}}  action")
     lines += [f"{i:>5}  {cid:{w}}  {todo}" for i, cid, todo in rows]

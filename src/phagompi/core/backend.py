@@ -29,6 +29,7 @@ try:  # fused element-wise evaluation on the CPU
 except ImportError:  # pragma: no cover - numexpr is a dependency
     _numexpr = None
 
+BACKENDS = ("numpy", "cupy")
 DTYPES = {"float64": (numpy.float64, numpy.complex128), "float32": (numpy.float32, numpy.complex64)}
 
 
@@ -147,7 +148,7 @@ def get_backend(name: str = "numpy") -> Backend:
         except cupy.cuda.runtime.CUDARuntimeError as exc:  # pragma: no cover
             raise BackendError(f"numerics.backend = 'cupy': no usable CUDA device ({exc})") from exc
         return Backend("cupy", cupy)
-    raise BackendError(f"numerics.backend = {name!r}: allowed values are 'numpy', 'cupy'")
+    raise BackendError(f"numerics.backend = {name!r}: allowed values are {', '.join(BACKENDS)}")
 
 
 def real_and_complex(dtype: str):

@@ -47,6 +47,12 @@ else:  # pragma: no cover
     SUM, MIN, MAX, LAND = sum, min, max, all
 
 
+def print0(*args, comm=None, **kw):
+    """``print`` on rank 0 of ``comm`` (default :data:`COMM_WORLD`) only, flushed at once."""
+    if (COMM_WORLD if comm is None else comm).Get_rank() == 0:
+        print(*args, **kw, flush=True)
+
+
 def mpi_alive():
     """True while MPI handles may be freed (initialised and not yet finalised)."""
     return MPI is not None and MPI.Is_initialized() and not MPI.Is_finalized()

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy
 
 ALIGN = 64   # bytes: at least every SIMD alignment FFTW checks
+DECOMPOSITIONS = ("pencil", "slab")   # by name; two processor counts [p0, p1] also work
 
 
 def make_pfft(comm, shape, real_dtype, decomposition, planner, padding, collapse=False, threads=1):

@@ -24,12 +24,12 @@ and diagnostics.
 from __future__ import annotations
 
 import atexit
-import os
 import weakref
 from dataclasses import dataclass
 
 import numpy
 
+from phagompi import config
 from phagompi.core import comm as _comm
 
 _LIVE = weakref.WeakSet()
@@ -45,7 +45,6 @@ def _release_plans():
 from phagompi.core.backend import Backend, get_backend, real_and_complex, set_threads
 from phagompi.core.fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
 
-DECOMPOSITIONS = ("pencil", "slab")
 DEALIAS_MODES = ("none", "2/3", "3/2")
 PLANNERS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT")
 
@@ -118,7 +117,7 @@ class Grid:
         self.dealias = dealias
         if planner not in PLANNERS:
             raise ValueError(f"numerics.fftw_planner = {planner!r}: allowed values are {PLANNERS}")
-        self.threads = int(os.environ.get("PHAGOMPI_THREADS", "1") if threads is None else threads)
+        self.threads = int(config.threads() if threads is None else threads)
         if self.threads < 1:
             raise ValueError(f"threads = {threads!r}: must be at least 1")
         self.backend: Backend = get_backend(backend)
@@ -191,9 +190,15 @@ class Grid:
         """Box volume, micron^3."""
         return self.lengths[0] * self.lengths[1] * self.lengths[2]
 
+    @property
+    def process_grid(self):
+        """Ranks along each axis of the processor grid, e.g. ``(2, 1, 1)`` (``(1, 1, 1)`` on one
+        rank)."""
+        return tuple(self._fft.subcomm_sizes())
+
     def describe(self):
         """One line: shape, spacing, ranks, decomposition, dtype, dealiasing."""
-        procs = self._fft.subcomm_sizes()
+        procs = self.process_grid
         return (f"grid {self.shape[0]}x{self.shape[1]}x{self.shape[2]}, dx "
                 f"{'x'.join(f'{h:g}' for h in self.dx)} um, box "
                 f"{'x'.join(f'{L:g}' for L in self.lengths)} um, {self.size} rank(s) as "
@@ -314,7 +319,6 @@ class Grid:
         self.k_odd = tuple(ks_odd)
         self.k2 = self.k[0] ** 2 + self.k[1] ** 2 + self.k[2] ** 2
         mask = masks[0] & masks[1] & masks[2]
-        self.dealias_mask = self.backend.from_host(mask.astype(self.real_dtype))
         # the 2/3 rule and the 1/N of the forward transform, applied in one pass
         self._forward_mask = (self.backend.from_host((mask * self._fft.scale).astype(self.real_dtype))
                               if self.dealias == "2/3" else None)

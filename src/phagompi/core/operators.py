@@ -24,19 +24,6 @@ class Operators:
         self._ik = (1j * kx, 1j * ky, 1j * kz)
 
     # ---------------------------------------------------------------- spectral -> spectral
-    def gradient_hat(self, u_hat, out=None):
-        """Spectral components of grad u: ``(i kx u, i ky u, i kz u)``."""
-        if out is None:
-            return tuple(ik * u_hat for ik in self._ik)
-        for o, ik in zip(out, self._ik):
-            self.xp.multiply(ik, u_hat, out=o)
-        return out
-
-    def divergence_hat(self, v_hat):
-        """Spectral div v of a vector given by its three spectral components."""
-        ikx, iky, ikz = self._ik
-        return ikx * v_hat[0] + iky * v_hat[1] + ikz * v_hat[2]
-
     def laplacian_hat(self, u_hat):
         """Spectral Laplacian ``-|k|^2 u_hat``."""
         return -self.grid.k2 * u_hat

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from phagompi.setup.scene import SceneError, _toml_value
+from phagompi.setup.scene import SceneError, toml_value
 from phagompi.reduced.scene import load_reduced_scene
 from phagompi.reduced.solver import Limits, ReducedModel, ReducedParameters
 
@@ -129,32 +129,12 @@ def _write_h5(path, scene, result):
 
 
 def _to_toml(scene):
-    lines = [f"description = {_toml_value(scene['description'])}", ""]
+    lines = [f"description = {toml_value(scene['description'])}", ""]
     for sec in ("geometry", "model", "numerics", "time", "limits"):
         lines.append(f"[{sec}]")
         for k, v in scene[sec].items():
             if v is None or (sec, k) == ("geometry", "lambda_r"):   # lambda_r = r0 / R0
                 continue
-            lines.append(f"{k} = {_toml_value(v)}")
+            lines.append(f"{k} = {toml_value(v)}")
         lines.append("")
     return "\n".join(lines)
-
-
-def add_parser(sub):
-    r = sub.add_parser("reduced", help="solve the reduced 1D model R(theta, t) (built-in: fig5)")
-    r.add_argument("scene", nargs="?", default="fig5")
-    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a key, e.g. --set model.beta=20 --set numerics.n=256")
-    r.add_argument("--out", default=None, help="output directory (default: out/reduced/SCENE)")
-    r.add_argument("--overwrite", action="store_true")
-    r.add_argument("--no-figures", action="store_true")
-    r.set_defaults(func=_cmd)
-
-
-def _cmd(args):
-    from mpi4py import MPI
-    if MPI.COMM_WORLD.Get_size() > 1:
-        raise SceneError("phagompi reduced runs on one core: start it without mpirun")
-    result, _ = run_reduced(args.scene, args.set, args.out, args.overwrite,
-                            figures=not args.no_figures)
-    return 0 if result.ok or "range" in result.stop else 3

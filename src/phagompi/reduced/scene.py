@@ -9,7 +9,7 @@ its slow time t~ = eps^2 t.
 
 from __future__ import annotations
 
-from phagompi.setup.scene import SceneError, _check, apply_override, read_toml, toml_names
+from phagompi.setup.scene import SceneError, apply_override, check_value, read_toml, toml_names
 
 INF = float("inf")
 
@@ -84,7 +84,7 @@ def resolve(raw):
             elif k == "output_times":
                 out[sec][k] = _times(f"{sec}.{k}", given.get(k))
             else:
-                out[sec][k] = _check(f"{sec}.{k}", spec, given.get(k))
+                out[sec][k] = check_value(f"{sec}.{k}", spec, given.get(k))
     g = out["geometry"]
     if g["r0"] is not None and g["lambda_r"] is not None:
         raise SceneError("geometry.r0 and geometry.lambda_r: give one of them, not both")

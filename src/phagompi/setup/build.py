@@ -29,7 +29,7 @@ class Problem:
 def make_grid(scene, comm=None):
     g, n = scene["grid"], scene["numerics"]
     return Grid(g["n"], g["dx"], comm=comm, dtype=n["dtype"], decomposition=n["decomposition"],
-                dealias=n["dealias"], backend=n["backend"])
+                dealias=n["dealias"], backend=n["backend"], threads=n["threads"])
 
 
 def cell_center_of(scene, grid):

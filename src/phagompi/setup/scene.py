@@ -16,6 +16,11 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
+from phagompi.core.backend import BACKENDS, DTYPES
+from phagompi.core.fft import DECOMPOSITIONS
+from phagompi.core.grid import DEALIAS_MODES
+from phagompi.core.timesteppers import SCHEMES
+
 
 class SceneError(ValueError):
     """A scene field is missing, unknown, or out of range (one line, names the field)."""
@@ -32,7 +37,7 @@ SECTIONS = {
     "time": {
         "t_end": ("num", 50.0, 0.0, 1e7, "end time, s"),
         "dt": ("num", 0.01, 1e-7, 10.0, "time step, s"),
-        "scheme": ("choice", "paper", ("paper", "etdrk2", "adaptive"), None, "time integrator"),
+        "scheme": ("choice", "paper", tuple(SCHEMES), None, "time integrator"),
         "tol": ("num", 1e-4, 1e-12, 1.0, "adaptive: error per step (RMS, relative to rho)"),
         "dt_max": ("num", 1.0, 1e-7, 1e3, "adaptive: largest step, s"),
         "dt_min": ("num", 1e-8, 1e-12, 1.0, "adaptive: smallest step before giving up, s"),
@@ -73,10 +78,12 @@ SECTIONS = {
         "snapshot_every": ("num", 0.0, 0.0, 1e7, "ParaView snapshot interval, s (0: off)"),
     },
     "numerics": {
-        "dtype": ("choice", "float64", ("float64", "float32"), None, "real precision"),
-        "backend": ("choice", "numpy", ("numpy", "cupy"), None, "array backend"),
-        "dealias": ("choice", "none", ("none", "2/3", "3/2"), None, "dealiasing"),
-        "decomposition": ("choice", "pencil", ("pencil", "slab"), None, "MPI decomposition"),
+        "dtype": ("choice", "float64", tuple(DTYPES), None, "real precision"),
+        "backend": ("choice", "numpy", BACKENDS, None, "array backend"),
+        "dealias": ("choice", "none", DEALIAS_MODES, None, "dealiasing"),
+        "decomposition": ("choice", "pencil", DECOMPOSITIONS, None, "MPI decomposition"),
+        "threads": ("int", None, 1, 1024, "FFTW and numexpr threads per rank "
+                    "(default $PHAGOMPI_THREADS, else 1)"),
         "reference": ("choice", "auto", ("auto", "none"), None, "A_full reference run"),
         "reference_t_max": ("num", 200.0, 0.0, 1e5, "longest reference run, s"),
         "reference_dt": ("num", 0.02, 1e-6, 10.0, "time step of the reference run (ETDRK2), s"),
@@ -106,7 +113,8 @@ PARTICLE = {
 TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
 
 # what a resume may change: the end time and how the run reports
-RESUMABLE = {("time", "t_end"), ("time", "progress_every")} | {("output", k) for k in SECTIONS["output"]}
+RESUMABLE = ({("time", "t_end"), ("time", "progress_every"), ("numerics", "threads")}
+             | {("output", k) for k in SECTIONS["output"]})
 
 
 def toml_names(package, folder):
@@ -150,10 +158,15 @@ def builtin_text(name):
 
 
 def load_scene(source=None, overrides=()):
-    """Load a scene from a file path or built-in name (None: 'demo'), apply overrides, validate."""
-    raw, origin, name, _ = read_toml("demo" if source is None else source, "scene",
-                                     "phagompi", "scenes")
-    raw.setdefault("name", name)
+    """Load a scene from a file path, a built-in name (None: 'demo') or a scene dict (raw or
+    resolved; copied, checked again), apply overrides, validate."""
+    if isinstance(source, dict):
+        raw = {k: v for k, v in copy.deepcopy(source).items() if k != "origin"}
+        origin = source.get("origin", "python")
+    else:
+        raw, origin, name, _ = read_toml("demo" if source is None else source, "scene",
+                                         "phagompi", "scenes")
+        raw.setdefault("name", name)
     for item in overrides:
         apply_override(raw, item)
     scene = resolve(raw)
@@ -161,7 +174,8 @@ def load_scene(source=None, overrides=()):
     return scene
 
 
-def _parse_value(text):
+def parse_value(text):
+    """The value of an override's text: a TOML value, else the bare word as a string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -174,7 +188,7 @@ def apply_override(raw, item):
         raise SceneError(f"--set {item!r}: expected key=value")
     key, text = item.split("=", 1)
     parts = key.strip().split(".")
-    value = _parse_value(text.strip())
+    value = parse_value(text.strip())
     node = raw
     for i, part in enumerate(parts[:-1]):
         if isinstance(node, list):
@@ -204,7 +218,9 @@ def _index(part, node, key):
     return idx
 
 
-def _check(name, spec, value):
+def check_value(name, spec, value):
+    """``value`` checked against ``spec`` = (type, default, low, high, help); the default when
+    None.  Raises :class:`SceneError` naming ``name``."""
     kind, default, lo, hi, _ = spec
     if value is None:
         return default
@@ -265,7 +281,7 @@ def resolve(raw):
         if extra:
             key = sorted(extra)[0]
             raise SceneError(f"unknown key {section}.{key}; allowed: {', '.join(specs)}")
-        scene[section] = {k: _check(f"{section}.{k}", spec, given.get(k)) for k, spec in specs.items()}
+        scene[section] = {k: check_value(f"{section}.{k}", spec, given.get(k)) for k, spec in specs.items()}
     m = scene["model"]
     if m["beta"] is None:
         m["beta"] = 3.0 * m["alpha"]
@@ -287,7 +303,7 @@ def _resolve_particle(i, given, model):
     extra = set(given) - set(PARTICLE)
     if extra:
         raise SceneError(f"unknown key particles.{i}.{sorted(extra)[0]}; allowed: {', '.join(PARTICLE)}")
-    p = {k: _check(f"particles.{i}.{k}", spec, given.get(k)) for k, spec in PARTICLE.items()}
+    p = {k: check_value(f"particles.{i}.{k}", spec, given.get(k)) for k, spec in PARTICLE.items()}
     if p["kappa"] is None:
         p["kappa"] = model["kappa"]
     if p["beta"] is None:
@@ -311,22 +327,23 @@ def _resolve_particle(i, given, model):
 
 def to_toml(scene):
     """The resolved scene as TOML text (written next to the outputs; loads back to the same)."""
-    lines = [f"name = {_toml_value(scene['name'])}",
-             f"description = {_toml_value(scene.get('description', ''))}"]
+    lines = [f"name = {toml_value(scene['name'])}",
+             f"description = {toml_value(scene.get('description', ''))}"]
     for section in SECTIONS:
         lines.append(f"\n[{section}]")
         for k, v in scene[section].items():
             if v is not None:
-                lines.append(f"{k} = {_toml_value(v)}")
+                lines.append(f"{k} = {toml_value(v)}")
     for p in scene["particles"]:
         lines.append("\n[[particles]]")
         for k, v in p.items():
             if v is not None:
-                lines.append(f"{k} = {_toml_value(v)}")
+                lines.append(f"{k} = {toml_value(v)}")
     return "\n".join(lines) + "\n"
 
 
-def _toml_value(v):
+def toml_value(v):
+    """``v`` as a TOML value (floats by repr, so they load back to the same bits)."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):
@@ -334,5 +351,5 @@ def _toml_value(v):
     if isinstance(v, numbers.Real):
         return repr(float(v))
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'

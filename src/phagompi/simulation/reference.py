@@ -27,10 +27,10 @@ import hashlib
 import json
 import math
 import os
-from pathlib import Path
 
 import numpy
 
+from phagompi import config
 from phagompi.setup.build import build
 from phagompi.physics.geometry import particle_shape, unit
 from phagompi.setup.scene import SceneError
@@ -51,7 +51,7 @@ class NonFinite(SceneError):
 
 
 def cache_dir():
-    return Path(os.environ.get("PHAGOMPI_CACHE", Path.home() / ".cache" / "phagompi"))
+    return config.cache_dir()
 
 
 def reference_scene(scene, index):

@@ -22,10 +22,10 @@ import hashlib
 import importlib.util
 import os
 import sys
-from pathlib import Path
 
 import numpy
 
+from phagompi import config
 from phagompi.core.kernels import expressions
 
 _DOUBLE = (numpy.dtype(numpy.float64), numpy.dtype(numpy.complex128))
@@ -39,12 +39,11 @@ _HAVE_NUMBA = importlib.util.find_spec("numba") is not None   # imported on firs
 
 
 def enabled():
-    return _HAVE_NUMBA and os.environ.get("PHAGOMPI_JIT", "1") != "0"
+    return _HAVE_NUMBA and config.jit_enabled()
 
 
 def kernel_dir():
-    root = os.environ.get("PHAGOMPI_CACHE", str(Path.home() / ".cache" / "phagompi"))
-    return Path(root) / "kernels"
+    return config.cache_dir() / "kernels"
 
 
 def source(expr, names, arrays, single=False):

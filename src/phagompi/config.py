@@ -1,0 +1,36 @@
+"""The one place that reads phagompi's environment switches (the bottom layer: no imports).
+
+Every switch is read when asked, not at import, so a test may set it with ``monkeypatch.setenv``
+and a process may change it between runs.
+
+* ``PHAGOMPI_THREADS`` -- FFTW and numexpr threads per rank when neither the scene
+  (``numerics.threads``) nor the caller names them; default 1.
+* ``PHAGOMPI_JIT`` -- ``0`` turns the compiled (numba) loops off; default on.
+* ``PHAGOMPI_CACHE`` -- the cache directory: the A_full reference results (``a_full.json``) and
+  the compiled kernels (``kernels/``); default ``~/.cache/phagompi``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def threads():
+    """FFTW and numexpr threads per rank: ``$PHAGOMPI_THREADS``, else 1."""
+    text = os.environ.get("PHAGOMPI_THREADS", "1")
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"PHAGOMPI_THREADS = {text!r}: must be an integer >= 1") from None
+
+
+def jit_enabled():
+    """False when ``PHAGOMPI_JIT=0`` (the compiled loops off); whether numba is installed is
+    :func:`phagompi.core.kernels.jit.enabled`'s business."""
+    return os.environ.get("PHAGOMPI_JIT", "1") != "0"
+
+
+def cache_dir():
+    """``$PHAGOMPI_CACHE``, else ``~/.cache/phagompi``."""
+    return Path(os.environ.get("PHAGOMPI_CACHE", Path.home() / ".cache" / "phagompi"))
