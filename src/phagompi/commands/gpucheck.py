@@ -57,7 +57,7 @@ def compare_backends(n, dtype, steps=10, dt=0.01):
         host = gpu.grid.backend.to_host(s_gpu)
         field_rel = max(field_rel, float(numpy.max(numpy.abs(host - s_cpu)) / numpy.max(numpy.abs(s_cpu))))
     return dict(n=n, dtype=dtype, A_rel=a_rel, field_rel=field_rel, steps=steps,
-                kernels=len(gpu.grid.backend._kernels))
+                kernels=gpu.grid.backend.kernels_compiled)
 
 
 def time_gpu_step(n, dtype, steps=20, dt=1e-3, repeat_floor=5):

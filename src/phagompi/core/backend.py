@@ -74,6 +74,11 @@ class Backend:
         out[...] = result
         return out
 
+    @property
+    def kernels_compiled(self):
+        """How many ElementwiseKernels this backend has generated (cupy; 0 on numpy)."""
+        return len(self._kernels)
+
     def kernel(self, expr, variables, out=None):
         """(the cached ElementwiseKernel for ``expr`` with these argument types, its argument
         names in call order)."""

@@ -21,7 +21,8 @@ class Operators:
         self.grid = grid
         self.xp = grid.xp
         kx, ky, kz = grid.k_odd
-        self._ik = (1j * kx, 1j * ky, 1j * kz)
+        #: ``(i kx, i ky, i kz)`` with the Nyquist modes zeroed: the spectral first derivatives
+        self.ik = (1j * kx, 1j * ky, 1j * kz)
 
     # ---------------------------------------------------------------- spectral -> spectral
     def laplacian_hat(self, u_hat):
@@ -45,7 +46,7 @@ class Operators:
         g = self.grid
         out = tuple(g.empty() for _ in range(3)) if out is None else out
         scratch = self._spectral_scratch()
-        for o, ik in zip(out, self._ik):
+        for o, ik in zip(out, self.ik):
             self.xp.multiply(ik, u_hat, out=scratch)
             g.backward(scratch, o, overwrite_input=True)
         return out
@@ -58,7 +59,7 @@ class Operators:
     def divergence(self, v):
         """Spectral div v of a vector given by three physical-layout arrays."""
         g = self.grid
-        ikx, iky, ikz = self._ik
+        ikx, iky, ikz = self.ik
         return ikx * g.forward(v[0]) + iky * g.forward(v[1]) + ikz * g.forward(v[2])
 
     def laplacian(self, u_hat, out=None):

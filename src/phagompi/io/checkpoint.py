@@ -29,6 +29,7 @@ import numpy
 from mpi4py import MPI
 
 from phagompi import __version__
+from phagompi.io.hdf5 import write_block
 
 FORMAT_VERSION = 1
 MASK64 = (1 << 64) - 1
@@ -86,13 +87,8 @@ def list_checkpoints(directory):
 
 def _write_distributed(f, name, grid, block, slices, global_shape, dtype):
     dset = f.create_dataset(name, shape=tuple(global_shape), dtype=dtype)
-    nonempty = grid.comm.allreduce(int(block.size > 0), op=MPI.MIN)
     host = grid.backend.to_host(block)
-    if nonempty:
-        with dset.collective:
-            dset[slices] = host
-    elif host.size:
-        dset[slices] = host
+    write_block(dset, slices, host, grid.comm)
     dset.attrs["checksum"] = str(checksum(grid.comm, host, slices, global_shape))
     return dset
 

@@ -18,7 +18,8 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import h5py
-from mpi4py import MPI
+
+from phagompi.io.hdf5 import write_block
 
 
 def _write(f, name, grid, block):
@@ -27,12 +28,7 @@ def _write(f, name, grid, block):
     dset = f.create_dataset(name, shape=(nz, ny, nx), dtype=grid.real_dtype)
     sx, sy, sz = grid.real.slices
     host = grid.backend.to_host(block).transpose(2, 1, 0)
-    nonempty = grid.comm.allreduce(int(host.size > 0), op=MPI.MIN)
-    if nonempty:
-        with dset.collective:
-            dset[sz, sy, sx] = host
-    elif host.size:
-        dset[sz, sy, sx] = host
+    write_block(dset, (sz, sy, sx), host, grid.comm)
 
 
 class SnapshotWriter:

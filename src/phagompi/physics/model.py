@@ -204,7 +204,7 @@ class PhagocytosisModel:
         this one never differentiates n, whose spectral divergence rang and blew up (measured,
         docs/model.md).  Where |grad rho| << eps, n -> 0 and the term tends to -D_rho Lap rho.
         """
-        g, xp, ik = self.grid, self.xp, self.ops._ik
+        g, xp, ik = self.grid, self.xp, self.ops.ik
         mag2 = grad_rho[0] ** 2 + grad_rho[1] ** 2 + grad_rho[2] ** 2
         inv = 1.0 / xp.sqrt(mag2 + self._eps_rho ** 2)
         n = [gc * inv for gc in grad_rho]

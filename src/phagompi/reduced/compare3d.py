@@ -143,8 +143,8 @@ def write_outputs(out, rows, theta, shapes, result, epsilon):
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    from phagompi.reduced.figures import _bead_circle, _pyplot
-    plt = _pyplot()
+    from phagompi.reduced.figures import bead_circle, pyplot
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 5.2), constrained_layout=True)
     cmap = plt.get_cmap("viridis")
     for i, (tt, Rr, R3) in enumerate(shapes):
@@ -152,7 +152,7 @@ def write_outputs(out, rows, theta, shapes, result, epsilon):
         ax.plot(Rr * np.sin(theta), Rr * np.cos(theta), color=c, lw=1.6, label=f"reduced, t~ = {tt:.3g}")
         ax.plot(R3 * np.sin(theta), R3 * np.cos(theta), color=c, lw=1.2, ls="--",
                 label=f"3D, t = {tt / epsilon ** 2:.3g} s")
-    bx, bz = _bead_circle(result)
+    bx, bz = bead_circle(result)
     ax.fill(bx, bz, color="tab:green", alpha=0.6, lw=0)
     ax.set_aspect("equal")
     ax.set_xlim(0, None)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -18,7 +18,7 @@ def _profile(result, R, samples=721):
     return th, result.model.basis.evaluate(R, th)
 
 
-def _bead_circle(result):
+def bead_circle(result):
     g = result.model.bead
     a = np.linspace(0.0, 2.0 * np.pi, 361)
     return g.r0 * np.sin(a), g.d + g.r0 * np.cos(a)
@@ -26,7 +26,7 @@ def _bead_circle(result):
 
 def cross_sections(result, stages, path):
     """Fig. 5C: the meridian section x-z of the cell at each stage with the bead (green)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 5.2), constrained_layout=True)
     cmap = plt.get_cmap("viridis")
     for i, (label, t, R) in enumerate(stages):
@@ -35,7 +35,7 @@ def cross_sections(result, stages, path):
         color = cmap(i / max(1, len(stages) - 1) * 0.85)
         ax.plot(np.concatenate([-x[::-1], x]), np.concatenate([z[::-1], z]), color=color,
                 lw=1.8, label=f"{label}: t = {t:.3g}")
-    bx, bz = _bead_circle(result)
+    bx, bz = bead_circle(result)
     ax.fill(bx, bz, color="tab:green", alpha=0.6, lw=0, label="bead")
     ax.set_aspect("equal")
     ax.set_xlabel("x (scaled length)")
@@ -49,7 +49,7 @@ def cross_sections(result, stages, path):
 
 def surfaces(result, stages, path, view=(18.0, -60.0)):
     """Fig. 5B: the cell surface r = R(theta) revolved about z, gridded, with the bead."""
-    plt = _pyplot()
+    plt = pyplot()
     fig = plt.figure(figsize=(3.2 * len(stages), 3.8))
     phi = np.linspace(0.0, 2.0 * np.pi, 49)
     g = result.model.bead

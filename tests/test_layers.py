@@ -1,0 +1,133 @@
+"""The layering of src/phagompi (docs/architecture.md), read from every module's imports (ast).
+
+Each sub-package imports only from the layers below it:
+
+    config < core.kernels < core < physics < setup < simulation < io < analysis, reduced
+    < commands, api
+
+(``from phagompi import __version__`` is allowed everywhere; the package's ``__init__`` loads
+the API lazily.)  Imports are absolute, and a private name (``_x``) is used only in the module
+that defines it.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "phagompi"
+
+LAYERS = {"config": 0, "core.kernels": 1, "core": 2, "physics": 3, "setup": 4, "simulation": 5,
+          "io": 6, "analysis": 7, "reduced": 7, "commands": 8}
+SAME_LAYER = {"api": "commands"}     # the Python API is the command layer's other face
+
+
+def module_name(path):
+    parts = path.relative_to(SRC.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def layer_of(module):
+    """(name, rank) of the layer holding ``phagompi.<...>`` (None for the package itself)."""
+    rest = module.split(".")[1:]
+    if not rest:
+        return None
+    for depth in (2, 1):
+        key = ".".join(rest[:depth])
+        key = SAME_LAYER.get(key, key)
+        if key in LAYERS:
+            return key, LAYERS[key]
+    raise AssertionError(f"{module}: in no layer of tests/test_layers.py; add it to LAYERS")
+
+
+MODULES = {module_name(p): p for p in sorted(SRC.rglob("*.py"))}
+TREES = {m: ast.parse(p.read_text(), str(p)) for m, p in MODULES.items()}
+
+
+def imports(tree):
+    """(line, imported module, [names]) of every phagompi import, also inside functions."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f"line {node.lineno}: relative import (use absolute imports)"
+            if node.module.split(".")[0] == "phagompi":
+                yield node.lineno, node.module, [a.name for a in node.names]
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "phagompi":
+                    yield node.lineno, a.name, []
+
+
+def test_every_module_is_in_a_layer():
+    assert len(MODULES) > 40
+    for m in MODULES:
+        if m != "phagompi":
+            layer_of(m)
+
+
+def layering_violations(module, tree):
+    """The imports of ``module`` (its ast) that reach a layer not below its own."""
+    bad = []
+    for line, target, names in imports(tree):
+        if target == "phagompi":             # from phagompi import __version__, or a module
+            targets = [f"phagompi.{n}" for n in names if n != "__version__"]
+            assert all(t in MODULES for t in targets), f"line {line}: from phagompi import {names}"
+        else:
+            targets = [target]
+        for t in targets:
+            if module == "phagompi":
+                ok = t == "phagompi.api"     # the lazy re-export of the API
+            else:
+                (mine, rank), (theirs, their_rank) = layer_of(module), layer_of(t)
+                ok = (mine == theirs or their_rank < rank
+                      or (mine == "core" and theirs == "core.kernels"))
+            if not ok:
+                bad.append(f"line {line}: imports {t}")
+    return bad
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_imports_only_from_layers_below(module):
+    bad = layering_violations(module, TREES[module])
+    assert not bad, f"{module} ({layer_of(module)}) breaks the layering:\n" + "\n".join(bad)
+
+
+def test_the_rule_catches_upward_and_sideways_imports():
+    def check(module, text):
+        return layering_violations(module, ast.parse(text))
+
+    assert check("phagompi.core.grid", "def f():\n    from phagompi.commands.run import run_scene\n")
+    assert check("phagompi.core.kernels.jit", "from phagompi.core import grid\n")
+    assert check("phagompi.analysis.plotting", "import phagompi.reduced.run\n")
+    assert not check("phagompi.commands.run", "from phagompi.core.grid import Grid\n")
+    assert not check("phagompi.io.checkpoint", "from phagompi import __version__, config\n")
+
+
+def _defined_private(tree):
+    """Private names a module defines: top-level and class names, functions, assignments and
+    ``self._x`` attributes."""
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            names.add(node.id)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+            names.add(node.attr)
+        elif isinstance(node, ast.arg):
+            names.add(node.arg)
+    return {n for n in names if n.startswith("_") and not n.startswith("__")}
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_private_names_of_other_modules(module):
+    tree = TREES[module]
+    own = _defined_private(tree)
+    bad = []
+    for line, target, names in imports(tree):
+        bad += [f"line {line}: imports {n} from {target}" for n in names
+                if n.startswith("_") and n != "__version__"]
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                and not node.attr.startswith("__") and node.attr not in own):
+            bad.append(f"line {node.lineno}: {ast.unparse(node)} (defined in another module)")
+    assert not bad, f"{module} uses private names of other modules:\n" + "\n".join(bad)
