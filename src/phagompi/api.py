@@ -87,9 +87,9 @@ class RunResult:
         """:func:`read_observables` of the run directory."""
         return read_observables(self.out)
 
-    def fields(self, t=None):
+    def fields(self, t=None, kind=None):
         """:func:`read_fields` of the run directory."""
-        return read_fields(self.out, t)
+        return read_fields(self.out, t, kind)
 
 
 def run(scene=None, out=None, *, overrides=(), overwrite=False, comm=None, **sets):

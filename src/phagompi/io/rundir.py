@@ -85,15 +85,21 @@ def field_sources(directory):
     return [(t, kind, path) for t, _, kind, path in sorted(found, key=lambda s: (s[0], s[1]))]
 
 
-def read_fields(directory, t=None):
-    """The fields at the snapshot or checkpoint nearest ``t`` (None: the latest) as :class:`Fields`.
+def read_fields(directory, t=None, kind=None):
+    """The fields at the snapshot or checkpoint nearest ``t`` (None: the latest) as
+    :class:`Fields`; ``kind`` = "snapshot" or "checkpoint" reads only that kind (default: both,
+    a snapshot where both hold the time).
 
     Snapshots hold the real-space fields as written; a checkpoint holds spectral coefficients,
-    verified by their checksums and transformed back on one rank (agreeing with the run's own
-    transform to round-off).  ValueError when the directory holds neither."""
-    sources = field_sources(directory)
+    verified by their checksums and transformed back on one rank.  ValueError when the directory
+    holds neither."""
+    if kind not in (None, "snapshot", "checkpoint"):
+        raise ValueError(f"kind = {kind!r}: 'snapshot', 'checkpoint' or None (both)")
+    sources = [s for s in field_sources(directory) if kind in (None, s[1])]
     if not sources:
-        raise ValueError(f"{directory}: no snapshots and no valid checkpoint to read fields from")
+        what = {None: "no snapshots and no valid checkpoint", "snapshot": "no snapshots",
+                "checkpoint": "no valid checkpoint"}[kind]
+        raise ValueError(f"{directory}: {what} to read fields from")
     if t is None:
         t_found, kind, path = max(sources, key=lambda s: s[0])
     else:
