@@ -59,9 +59,11 @@ def test_observables_read_back_equal_the_csv(runs):
     assert obs["t"].tolist() == [0.0, 0.5, 1.0] and obs["step"].tolist() == [0, 10, 20]
     for k in rows[0]:
         want = [int(r[k]) if k == "step" else float(r[k]) for r in rows]
-        assert obs[k].tolist() == want, k           # every value exactly as the CLI wrote it
-    last = {k: (int(v) if k == "step" else float(v)) for k, v in rows[-1].items()}
-    assert ns["result"].last == last
+        # every value exactly as the CLI wrote it (A is NaN: no reference run)
+        assert np.array_equal(obs[k], np.array(want), equal_nan=True), k
+    last = ns["result"].last
+    assert list(last) == list(rows[-1]) and [repr(v) for v in last.values()] == \
+        [repr(int(v) if k == "step" else float(v)) for k, v in rows[-1].items()]
 
 
 def test_observables_as_a_frame_when_pandas_is_importable(runs, monkeypatch):
