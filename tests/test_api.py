@@ -152,3 +152,25 @@ def test_threads_from_the_scene_the_flag_and_the_environment(monkeypatch):
     assert cli._sets(args) == ["grid.n=16", "numerics.threads=3"]
     with pytest.raises(ValueError, match="numerics.threads"):
         phagompi.load_scene("demo", numerics__threads=0)
+
+
+@pytest.mark.mpi
+def test_run_and_resume_under_mpi_write_what_the_cli_writes(tmp_path_factory):
+    """On every rank count: phagompi.run and phagompi.resume against the CLI in the same job."""
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    root = Path(comm.bcast(str(tmp_path_factory.mktemp("api-mpi")) if comm.rank == 0 else None))
+    sets = [s for s in SETS if not s.startswith("output.snapshot")] + ["time.t_end=0.5"]
+    result = phagompi.run("demo", root / "api", overrides=sets)
+    assert cli.main(["run", "demo", "--out", str(root / "cli")]
+                    + sum((["--set", s] for s in sets), [])) == 0
+    again = phagompi.resume(root / "api", time__t_end=1.0)
+    assert cli.main(["resume", str(root / "cli"), "--set", "time.t_end=1.0"]) == 0
+    assert (result.status, result.state, again.status, again.state) == (0, "done", 0, "done")
+    assert result.last["t"] == 0.5 and again.last["t"] == 1.0 and again.last["step"] == 20
+    comm.Barrier()
+    if comm.rank == 0:
+        assert (root / "api" / "observables.csv").read_bytes() == \
+            (root / "cli" / "observables.csv").read_bytes()
+        assert phagompi.read_fields(root / "api").t == 1.0

@@ -131,3 +131,12 @@ def test_no_private_names_of_other_modules(module):
                 and not node.attr.startswith("__") and node.attr not in own):
             bad.append(f"line {node.lineno}: {ast.unparse(node)} (defined in another module)")
     assert not bad, f"{module} uses private names of other modules:\n" + "\n".join(bad)
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_only_config_reads_the_environment(module):
+    reads = [node.lineno for node in ast.walk(TREES[module])
+             if (isinstance(node, ast.Attribute) and node.attr in ("environ", "getenv"))
+             or (isinstance(node, ast.alias) and node.name in ("environ", "getenv"))]
+    assert module == "phagompi.config" or not reads, \
+        f"{module} reads the environment (lines {reads}); add a switch to phagompi/config.py"
