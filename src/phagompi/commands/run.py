@@ -13,8 +13,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
-import signal
 import time
 from pathlib import Path
 
@@ -37,6 +35,12 @@ from phagompi.core.timesteppers import SCHEMES, make_integrator
 EXIT_UNSTABLE = 3
 EXIT_INTERRUPTED = 4
 
+#: Test hook, never set in production: ``callable(n) -> callable or None``, asked before the
+#: n-th checkpoint write of this process for a ``kill_hook`` that
+#: :func:`~phagompi.io.checkpoint.write_checkpoint` calls after each state dataset (the
+#: SIGKILL-during-a-write test of ``tests/test_checkpoint.py`` sets it in its subprocess).
+_checkpoint_fault = None
+
 
 class Logger:
     """Rank 0 prints and appends to run.log."""
@@ -52,6 +56,11 @@ class Logger:
             if self._f is not None:
                 self._f.write(text + "\n")
                 self._f.flush()
+
+
+def default_out(scene):
+    """Where a run goes without ``--out``: ``out/<scene name>``."""
+    return Path("out") / scene["name"]
 
 
 def prepare_output(out, comm, overwrite):
@@ -99,7 +108,7 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     """``phagompi run``: a new run in ``out``; returns the exit status."""
     comm = MPI.COMM_WORLD if comm is None else comm
     scene = load_scene(source, overrides)          # validation before any heavy work
-    out = prepare_output(out or Path("out") / scene["name"], comm, overwrite)
+    out = prepare_output(out or default_out(scene), comm, overwrite)
     if comm.Get_rank() == 0:
         for old in list_checkpoints(out / "checkpoints"):
             old.unlink()                            # only with --overwrite: a new run
@@ -147,6 +156,10 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     return _execute(problem, out, full, log, header=header)
 
 
+_RESUMABLE = ("a resume may change only time.t_end, time.progress_every, numerics.threads and "
+              "output.*")
+
+
 def _resumed_scene(path, saved, overrides):
     """The checkpoint's scene with the allowed overrides; anything else refused."""
     raw = {k: v for k, v in copy.deepcopy(saved).items() if k != "origin"}
@@ -159,11 +172,9 @@ def _resumed_scene(path, saved, overrides):
         for key, value in keys.items():
             if (section, key) not in RESUMABLE and saved[section].get(key) != value:
                 raise CheckpointError(f"{path}: was written for {section}.{key} = "
-                                      f"{saved[section].get(key)!r}, not {value!r}; a resume may "
-                                      "change only time.t_end, time.progress_every and output.*")
+                                      f"{saved[section].get(key)!r}, not {value!r}; {_RESUMABLE}")
     if scene["particles"] != saved["particles"]:
-        raise CheckpointError(f"{path}: the particles differ from the checkpoint's; a resume may "
-                              "change only time.t_end, time.progress_every and output.*")
+        raise CheckpointError(f"{path}: the particles differ from the checkpoint's; {_RESUMABLE}")
     scene["origin"] = saved.get("origin", str(path))
     return scene
 
@@ -224,14 +235,11 @@ class Checkpointer:
     def __init__(self, out, keep, full, output, snapshots):
         self.out, self.keep, self.full = out, keep, full
         self.output, self.snapshots = output, snapshots
-        self.kill_at = int(os.environ.get("PHAGOMPI_TEST_SIGKILL_IN_CHECKPOINT", "0"))
         self.written = 0
 
     def __call__(self, sim):
         self.written += 1
-        hook = None
-        if self.kill_at and self.written == self.kill_at:
-            hook = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731 (test only)
+        hook = _checkpoint_fault(self.written) if _checkpoint_fault is not None else None
         extra = {"a_full": json.dumps({str(k): v for k, v in self.full.items()}),
                  "snapshots": self.snapshots.index if self.snapshots is not None else 0}
         if sim.adaptive:
@@ -243,6 +251,13 @@ class Checkpointer:
         else:
             sim.log(f"checkpoint {path} ({sim.trigger}, t = {sim.t:g} s, step {sim.step})")
         return path
+
+
+def integrator_for(problem):
+    """The scene's time integrator (time.scheme, dt, tol) for the problem's linear part."""
+    t = problem.scene["time"]
+    return make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
+                           tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
 
 
 def make_simulation(problem, out, full, log, header=None, signals=None):
@@ -257,8 +272,7 @@ def make_simulation(problem, out, full, log, header=None, signals=None):
     scene = problem.scene
     t, o = scene["time"], scene["output"]
     check_schedules(scene)
-    integ = make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
-                            tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
+    integ = integrator_for(problem)
     start = {}
     if header is not None:
         start = dict(t0=float(header["t"]), step0=int(header["step"]))

@@ -34,6 +34,7 @@ try:  # fused element-wise evaluation on the CPU
 except ImportError:  # pragma: no cover - numexpr is a dependency
     _numexpr = None
 
+BACKENDS = ("numpy", "cupy")
 DTYPES = {"float64": (numpy.float64, numpy.complex128), "float32": (numpy.float32, numpy.complex64)}
 
 
@@ -133,6 +134,11 @@ class Backend:
         out[...] = result
         return out
 
+    @property
+    def kernels_compiled(self):
+        """How many ElementwiseKernels this backend has generated (cupy; 0 on numpy)."""
+        return len(self._kernels)
+
     def kernel(self, expr, variables, out=None):
         """(the cached ElementwiseKernel for ``expr`` with these argument types, its argument
         names in call order)."""
@@ -207,7 +213,7 @@ def get_backend(name: str = "numpy") -> Backend:
         except cupy.cuda.runtime.CUDARuntimeError as exc:  # pragma: no cover
             raise BackendError(f"numerics.backend = 'cupy': no usable CUDA device ({exc})") from exc
         return Backend("cupy", cupy)
-    raise BackendError(f"numerics.backend = {name!r}: allowed values are 'numpy', 'cupy'")
+    raise BackendError(f"numerics.backend = {name!r}: allowed values are {', '.join(BACKENDS)}")
 
 
 def real_and_complex(dtype: str):

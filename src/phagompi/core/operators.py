@@ -21,7 +21,8 @@ class Operators:
         self.grid = grid
         self.xp = grid.xp
         kx, ky, kz = grid.k_odd
-        self._ik = (1j * kx, 1j * ky, 1j * kz)
+        #: ``(i kx, i ky, i kz)`` with the Nyquist modes zeroed: the spectral first derivatives
+        self.ik = (1j * kx, 1j * ky, 1j * kz)
 
     @property
     def ik(self):
@@ -31,19 +32,6 @@ class Operators:
         return self._ik
 
     # ---------------------------------------------------------------- spectral -> spectral
-    def gradient_hat(self, u_hat, out=None):
-        """Spectral components of grad u: ``(i kx u, i ky u, i kz u)``."""
-        if out is None:
-            return tuple(ik * u_hat for ik in self._ik)
-        for o, ik in zip(out, self._ik):
-            self.xp.multiply(ik, u_hat, out=o)
-        return out
-
-    def divergence_hat(self, v_hat):
-        """Spectral div v of a vector given by its three spectral components."""
-        ikx, iky, ikz = self._ik
-        return ikx * v_hat[0] + iky * v_hat[1] + ikz * v_hat[2]
-
     def laplacian_hat(self, u_hat):
         """Spectral Laplacian ``-|k|^2 u_hat``."""
         return -self.grid.k2 * u_hat
@@ -65,7 +53,7 @@ class Operators:
         g = self.grid
         out = tuple(g.empty() for _ in range(3)) if out is None else out
         scratch = self._spectral_scratch()
-        for o, ik in zip(out, self._ik):
+        for o, ik in zip(out, self.ik):
             self.xp.multiply(ik, u_hat, out=scratch)
             g.backward(scratch, o, overwrite_input=True)
         return out
@@ -78,7 +66,7 @@ class Operators:
     def divergence(self, v):
         """Spectral div v of a vector given by three physical-layout arrays."""
         g = self.grid
-        ikx, iky, ikz = self._ik
+        ikx, iky, ikz = self.ik
         return ikx * g.forward(v[0]) + iky * g.forward(v[1]) + ikz * g.forward(v[2])
 
     def laplacian(self, u_hat, out=None):

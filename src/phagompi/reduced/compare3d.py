@@ -161,8 +161,8 @@ def write_outputs(out, rows, theta, shapes, result, epsilon):
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    from phagompi.reduced.figures import _bead_circle, _pyplot
-    plt = _pyplot()
+    from phagompi.reduced.figures import bead_circle, pyplot
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 5.2), constrained_layout=True)
     cmap = plt.get_cmap("viridis")
     for i, (tt, Rr, R3) in enumerate(shapes):
@@ -170,7 +170,7 @@ def write_outputs(out, rows, theta, shapes, result, epsilon):
         ax.plot(Rr * np.sin(theta), Rr * np.cos(theta), color=c, lw=1.6, label=f"reduced, t~ = {tt:.3g}")
         ax.plot(R3 * np.sin(theta), R3 * np.cos(theta), color=c, lw=1.2, ls="--",
                 label=f"3D, t = {tt / epsilon ** 2:.3g} s")
-    bx, bz = _bead_circle(result)
+    bx, bz = bead_circle(result)
     ax.fill(bx, bz, color="tab:green", alpha=0.6, lw=0)
     ax.set_aspect("equal")
     ax.set_xlim(0, None)
@@ -181,45 +181,3 @@ def write_outputs(out, rows, theta, shapes, result, epsilon):
     fig.savefig(out / "compare-sections.png", dpi=150)
     plt.close(fig)
     return out / "compare.csv", out / "compare-sections.png"
-
-
-def add_parser(sub):
-    c = sub.add_parser("reduced-vs-3d", help="the reduced model against the 3D model with the "
-                       "same epsilon-modified fields (runs under mpirun too)")
-    c.add_argument("scene", nargs="?", default="fig5")
-    c.add_argument("--epsilon", type=float, default=0.5, help="cell radius R0/eps in microns")
-    c.add_argument("--dx", type=float, default=0.5, help="3D grid spacing, micron")
-    c.add_argument("--dt", type=float, default=1e-5, help="3D time step, s (ETDRK2)")
-    c.add_argument("--times", default="2e-5,5e-5,1e-4", help="scaled times t~ to compare")
-    c.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    c.add_argument("--out", default=None, help="default: out/reduced-vs-3d/SCENE-epsEPS")
-    c.add_argument("--p-from-zero", action="store_true",
-                   help="start the 3D actin at p = 0 instead of its quasi-static profile")
-    c.set_defaults(func=_cmd)
-
-
-def _cmd(args):
-    from phagompi.setup.scene import SceneError
-    from phagompi.reduced.scene import load_reduced_scene
-    from phagompi.reduced.run import solve_scene
-    if not 0 < args.epsilon <= 1:
-        raise SceneError(f"--epsilon {args.epsilon:g}: must be in (0, 1]")
-    try:
-        times = [float(x) for x in args.times.split(",")]
-    except ValueError:
-        raise SceneError(f"--times {args.times!r}: expected comma-separated numbers") from None
-    if any(t < 0 for t in times):
-        raise SceneError("--times: every time must be >= 0")
-    scene = load_reduced_scene(args.scene, args.set)
-    comm = MPI.COMM_WORLD
-    log = print if comm.Get_rank() == 0 else (lambda *a, **k: None)
-    result = solve_scene(scene)
-    log(f"reduced model: {result.stop} ({result.wall_s:.2f} s); 3D at eps = {args.epsilon:g}: "
-        f"cell radius {scene['geometry']['R0'] / args.epsilon:g} um, dx {args.dx:g}, dt {args.dt:g}")
-    rows, theta, shapes = compare(scene, args.epsilon, args.dx, args.dt, times, comm, log, result,
-                                  quasi_static_p=not args.p_from_zero)
-    if comm.Get_rank() == 0:
-        out = args.out or f"out/reduced-vs-3d/{scene['name']}-eps{args.epsilon:g}"
-        for p in write_outputs(out, rows, theta, shapes, result, args.epsilon):
-            log(f"  wrote {p}")
-    return 0

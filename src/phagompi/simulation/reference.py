@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy
 
+from phagompi import config
 from phagompi.setup.build import build
 from phagompi.physics.geometry import particle_shape, unit
 from phagompi.setup.scene import SceneError
@@ -60,7 +61,7 @@ class NonFinite(SceneError):
 
 
 def cache_dir():
-    return Path(os.environ.get("PHAGOMPI_CACHE", Path.home() / ".cache" / "phagompi"))
+    return config.cache_dir()
 
 
 def reference_scene(scene, index):
