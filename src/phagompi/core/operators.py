@@ -21,8 +21,7 @@ class Operators:
         self.grid = grid
         self.xp = grid.xp
         kx, ky, kz = grid.k_odd
-        #: ``(i kx, i ky, i kz)`` with the Nyquist modes zeroed: the spectral first derivatives
-        self.ik = (1j * kx, 1j * ky, 1j * kz)
+        self._ik = (1j * kx, 1j * ky, 1j * kz)
 
     @property
     def ik(self):
