@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy
 
+from phagompi.core.errors import InputError
+
 KINDS = ("A", "P", "deltaA", "uptake", "snapshot", "section")
 SUCCESS = ("ok", "done")
 NICE = {"model.alpha": r"$\alpha$", "model.beta": r"$\beta$", "model.kappa": r"$\kappa$",
@@ -28,11 +30,11 @@ def load_observables(directory):
     """observables.csv of a run as {column: array}; ValueError when it is missing or empty."""
     path = Path(directory) / "observables.csv"
     if not path.is_file():
-        raise ValueError(f"{directory}: no observables.csv (not a phagompi run directory)")
+        raise InputError(f"{directory}: no observables.csv (not a phagompi run directory)")
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     if not rows:
-        raise ValueError(f"{path}: has no data rows")
+        raise InputError(f"{path}: has no data rows")
     return {k: numpy.array([float(r[k]) if r[k] not in ("", None) else math.nan for r in rows])
             for k in rows[0]}
 
@@ -105,7 +107,7 @@ def run_labels(dirs, key=None):
         full = key if any(key in f for f in flats) else next(
             (k for f in flats for k in f if k.split(".")[-1] == key), None)
         if full is None:
-            raise ValueError(f"--label {key}: no such key in the runs' scene.toml")
+            raise InputError(f"--label {key}: no such key in the runs' scene.toml")
         keys = [full]
     else:
         keys = differing_keys(scenes) if all(scenes) and len(dirs) > 1 else []
@@ -206,7 +208,7 @@ def plot_deltaA(dirs, reference, ax=None, label=None):
     """Delta A(t) = A(t) - A_ref(t) of each run (Figs. 3B/C, 4A; per particle for several
     particles); returns the figure."""
     if reference is None:
-        raise ValueError("deltaA: needs --reference DIR (the run to subtract)")
+        raise InputError("deltaA: needs --reference DIR (the run to subtract)")
     fig, ax = _axes(ax)
     ref_name = run_labels([reference])[0]
     for n, (d, lab) in enumerate(zip(dirs, run_labels(dirs, label))):
@@ -236,15 +238,15 @@ def uptake_table(summary):
     path = Path(summary)
     path = path / "summary.csv" if path.is_dir() else path
     if not path.is_file():
-        raise ValueError(f"{summary}: no summary.csv (not a sweep directory)")
+        raise InputError(f"{summary}: no summary.csv (not a sweep directory)")
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         rows, cols = list(reader), reader.fieldnames or []
     if "case" not in cols or "status" not in cols:
-        raise ValueError(f"{path}: needs the columns case ... status")
+        raise InputError(f"{path}: needs the columns case ... status")
     keys = cols[cols.index("case") + 1:cols.index("status")]
     if len(keys) not in (1, 2):
-        raise ValueError(f"{path}: uptake needs a sweep over one or two keys, it varies {len(keys)} "
+        raise InputError(f"{path}: uptake needs a sweep over one or two keys, it varies {len(keys)} "
                          f"({', '.join(keys)})")
     if len(keys) == 1:
         xkey, ykey = keys[0], None
@@ -329,13 +331,13 @@ def pick_snapshot(directory, time=None, index=None):
     end), or the one nearest ``time``, or the last."""
     snaps = list_snapshots(directory)
     if not snaps:
-        raise ValueError(f"{directory}: no snapshots (run with --set output.snapshot_every=...)")
+        raise InputError(f"{directory}: no snapshots (run with --set output.snapshot_every=...)")
     if index is not None:
         if index < 0 and -index <= len(snaps):
             return snaps[index]
         hit = [s for s in snaps if s[0] == index]
         if not hit:
-            raise ValueError(f"{directory}: no snapshot {index} (there are {snaps[0][0]}..{snaps[-1][0]})")
+            raise InputError(f"{directory}: no snapshot {index} (there are {snaps[0][0]}..{snaps[-1][0]})")
         return hit[0]
     if time is not None:
         return min(snaps, key=lambda s: abs(s[1] - time))
@@ -350,7 +352,7 @@ def load_snapshot(directory, time=None, index=None, max_points=192 ** 3):
     k, t, path = pick_snapshot(directory, time, index)
     grid = load_scene(directory).get("grid")
     if not grid:
-        raise ValueError(f"{directory}: no scene.toml (needed for the grid spacing)")
+        raise InputError(f"{directory}: no scene.toml (needed for the grid spacing)")
     fields = {}
     with h5py.File(path, "r") as f:
         shape = f["rho"].shape
@@ -389,7 +391,7 @@ def _cell_centre(rho, dx):
     shift = centre_shift(rho > 0.5)
     rolled = numpy.roll(rho > 0.5, shift, axis=(0, 1, 2))
     if not rolled.any():
-        raise ValueError("snapshot: rho is nowhere above 1/2 (no cell to cut through)")
+        raise InputError("snapshot: rho is nowhere above 1/2 (no cell to cut through)")
     idx = numpy.argwhere(rolled).mean(axis=0)
     return (idx - shift) * numpy.asarray(dx)
 
@@ -412,7 +414,7 @@ def section_plane(directory, fields, dx, plane="auto"):
         h, v, name = axes[plane]
         return point, numpy.array(h), numpy.array(v), name, mid
     if plane != "auto":
-        raise ValueError(f"--plane {plane!r}: choose auto, xz, yz or xy")
+        raise InputError(f"--plane {plane!r}: choose auto, xz, yz or xy")
     hor = numpy.array([d[0], d[1], 0.0])
     if abs(d[1]) < 0.5 * dx[1]:                  # snap to the grid's planes within dx/2
         return point, numpy.array([1.0, 0, 0]), z, "x", mid
@@ -489,7 +491,7 @@ def _kinds_for(dirs, kind, reference):
            for d in dirs):
         kinds += ["snapshot", "section"]
     if not kinds:
-        raise ValueError(f"{', '.join(map(str, dirs))}: nothing to plot (no observables.csv, "
+        raise InputError(f"{', '.join(map(str, dirs))}: nothing to plot (no observables.csv, "
                          "summary.csv or snapshots)")
     return kinds
 
@@ -498,14 +500,14 @@ def make_plots(dirs, kind="all", out=None, formats=("png",), label=None, referen
                loglog=False, time=None, index=None, view=(25.0, -60.0), plane="auto", dpi=170):
     """Write the figures of ``kind`` for the run directories ``dirs``; returns the paths."""
     if kind not in KINDS + ("all",):
-        raise ValueError(f"--kind {kind!r}: unknown; choose one of {', '.join(KINDS + ('all',))}")
+        raise InputError(f"--kind {kind!r}: unknown; choose one of {', '.join(KINDS + ('all',))}")
     bad = [f for f in formats if f not in ("png", "pdf", "svg")]
     if bad:
-        raise ValueError(f"--format {bad[0]!r}: choose png, pdf or svg")
+        raise InputError(f"--format {bad[0]!r}: choose png, pdf or svg")
     dirs = [Path(d) for d in dirs]
     missing = [d for d in dirs if not d.is_dir()]
     if missing:
-        raise ValueError(f"{missing[0]}: no such directory")
+        raise InputError(f"{missing[0]}: no such directory")
     out = Path(out) if out else (dirs[0] / "plots" if len(dirs) == 1 else Path("plots"))
     kinds = _kinds_for(dirs, kind, reference)
     figures = []
@@ -549,7 +551,7 @@ def _view(text):
     try:
         elev, azim = (float(x) for x in text.split(","))
     except ValueError:
-        raise ValueError(f"--view {text!r}: expected ELEV,AZIM in degrees, e.g. 25,-60") from None
+        raise InputError(f"--view {text!r}: expected ELEV,AZIM in degrees, e.g. 25,-60") from None
     return elev, azim
 
 

@@ -13,6 +13,8 @@ import math
 
 import numpy
 
+from phagompi.core.errors import InputError
+
 MAX_POINTS = 96 ** 3        # the picture's grid is strided down to at most about this many points
 
 # the six tetrahedra of a unit cube sharing the diagonal (0,0,0)-(1,1,1), as corner offsets
@@ -185,7 +187,7 @@ def draw(ax, surf, view=(25.0, -60.0)):
             key = "substrate" if name == "substrate" else ("cell" if name == "cell" else "particle")
             colours.append(numpy.tile(COLOURS[key], (len(t), 1)))
     if not tris:
-        raise ValueError("snapshot: no isosurface at 1/2 in the fields (is rho all below 1/2?)")
+        raise InputError("snapshot: no isosurface at 1/2 in the fields (is rho all below 1/2?)")
     tris, colours = numpy.concatenate(tris), numpy.concatenate(colours)
     shown, faces = shade(tris, numpy.concatenate(normals), colours, view)
     # edges in the face colour close the hairline gaps that antialiasing leaves between faces

@@ -245,6 +245,8 @@ def build_parser():
 
 
 def main(argv=None):
+    from phagompi.core.errors import InputError
+
     args = build_parser().parse_args(argv)
     comm = MPI.COMM_WORLD
     try:
@@ -257,8 +259,9 @@ def main(argv=None):
             comm.Barrier()
             comm.Abort(status)
         return status
-    except (ValueError, OSError) as exc:
-        # bad input (raised alike on every rank): one line naming the field, exit status 2
+    except InputError as exc:
+        # the project's own bad-input errors (raised alike on every rank): one line naming the
+        # field or file, exit status 2.  Any other exception is a bug: its traceback shows.
         _print0(f"phagompi: error: {exc}", file=sys.stderr)
         return 2
     except BaseException:

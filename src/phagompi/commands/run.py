@@ -20,12 +20,15 @@ from pathlib import Path
 from mpi4py import MPI
 
 from phagompi import __version__
+from phagompi.core.errors import InputError
 from phagompi.setup.build import build, make_grid
+from phagompi.setup.preflight import preflight
 from phagompi.io.checkpoint import (CheckpointError, collective_header, list_checkpoints, load_arrays,
                          newest_valid, write_checkpoint)
 from phagompi.physics.observables import Observables
 from phagompi.simulation.reference import a_full
-from phagompi.setup.scene import RESUMABLE, apply_override, load_scene, resolve, to_toml
+from phagompi.setup.scene import (apply_override, first_difference, format_value, load_scene,
+                                  resolve, to_toml)
 from phagompi.simulation.signals import SignalFlag
 from phagompi.simulation.loop import CSVWriter, Interrupted, Simulation, Unstable
 from phagompi.io.snapshots import SnapshotWriter
@@ -53,17 +56,23 @@ class Logger:
 
 def prepare_output(out, comm, overwrite):
     out = Path(out)
-    ok = True
+    ok, error = True, None
     if comm.Get_rank() == 0:
         held = [n for n in ("observables.csv", "scene.toml") if (out / n).exists()]
         ok = overwrite or not held
-        if ok:
-            out.mkdir(parents=True, exist_ok=True)
-            if overwrite:
-                for n in ("observables.csv", "run.log"):
-                    (out / n).unlink(missing_ok=True)
-    if not comm.bcast(ok, root=0):
-        raise ValueError(f"--out {out}: holds an earlier run (observables.csv); choose another "
+        try:
+            if ok:
+                out.mkdir(parents=True, exist_ok=True)
+                if overwrite:
+                    for n in ("observables.csv", "run.log"):
+                        (out / n).unlink(missing_ok=True)
+        except OSError as exc:
+            error = f"--out {out}: cannot be written ({exc.strerror or exc})"
+    ok, error = comm.bcast((ok, error), root=0)
+    if error is not None:
+        raise InputError(error)
+    if not ok:
+        raise InputError(f"--out {out}: holds an earlier run (observables.csv); choose another "
                          "directory or pass --overwrite")
     return out
 
@@ -96,6 +105,7 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     """``phagompi run``: a new run in ``out``; returns the exit status."""
     comm = MPI.COMM_WORLD if comm is None else comm
     scene = load_scene(source, overrides)          # validation before any heavy work
+    preflight(scene, comm)                         # box, overlaps, time, memory: still no work
     out = prepare_output(out or Path("out") / scene["name"], comm, overwrite)
     if comm.Get_rank() == 0:
         for old in list_checkpoints(out / "checkpoints"):
@@ -120,6 +130,9 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     out = Path(directory)
     if not (out / "observables.csv").exists():
         raise CheckpointError(f"{out}: not a phagompi run directory (no observables.csv)")
+    if not (out / "scene.toml").exists():
+        raise CheckpointError(f"{out}: not a complete phagompi run directory (no scene.toml)")
+    own = load_scene(str(out / "scene.toml"))
     log = Logger(comm, out / "run.log")
     if checkpoint is None:
         path, header = newest_valid(out / "checkpoints", comm, log)
@@ -127,7 +140,8 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
         path = Path(checkpoint)
         header = collective_header(path, comm)
     saved = json.loads(header["scene"])
-    scene = _resumed_scene(path, saved, overrides)
+    scene = _resumed_scene(path, saved, overrides, own, out / "scene.toml")
+    preflight(scene, comm)
     grid = make_grid(scene, comm)
     names, bodies = json.loads(header["fields"]), json.loads(header["bodies"])
     state, static = load_arrays(path, grid, names, bodies)
@@ -144,23 +158,30 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     return _execute(problem, out, full, log, header=header)
 
 
-def _resumed_scene(path, saved, overrides):
-    """The checkpoint's scene with the allowed overrides; anything else refused."""
+RESUMABLE_TEXT = "a resume may change only time.t_end, time.progress_every and output.*"
+
+
+def _resumed_scene(path, saved, overrides, own=None, own_path="scene.toml"):
+    """The checkpoint's scene with the allowed overrides; anything else refused.
+
+    ``own`` is the run directory's resolved scene.toml: a checkpoint whose scene differs from
+    it in anything a resume may not change belongs to another run and is refused."""
     raw = {k: v for k, v in copy.deepcopy(saved).items() if k != "origin"}
+    if own is not None:
+        diff = first_difference(resolve(raw), own, unplaced=True)
+        if diff is not None:
+            key, theirs, ours = diff
+            raise CheckpointError(f"{path}: belongs to another run: its {key} = "
+                                  f"{format_value(theirs)}, {own_path} has {format_value(ours)}; "
+                                  "resume from a checkpoint of this run")
     for item in overrides:
         apply_override(raw, item)
     scene = resolve(raw)
-    for section, keys in scene.items():
-        if not isinstance(keys, dict) or section not in saved:
-            continue
-        for key, value in keys.items():
-            if (section, key) not in RESUMABLE and saved[section].get(key) != value:
-                raise CheckpointError(f"{path}: was written for {section}.{key} = "
-                                      f"{saved[section].get(key)!r}, not {value!r}; a resume may "
-                                      "change only time.t_end, time.progress_every and output.*")
-    if scene["particles"] != saved["particles"]:
-        raise CheckpointError(f"{path}: the particles differ from the checkpoint's; a resume may "
-                              "change only time.t_end, time.progress_every and output.*")
+    diff = first_difference(scene, resolve({k: v for k, v in saved.items() if k != "origin"}))
+    if diff is not None:
+        key, ours, theirs = diff
+        raise CheckpointError(f"{path}: was written for {key} = {format_value(theirs)}, not "
+                              f"{format_value(ours)}; {RESUMABLE_TEXT}")
     scene["origin"] = saved.get("origin", str(path))
     return scene
 

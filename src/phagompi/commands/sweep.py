@@ -31,6 +31,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from phagompi.core.errors import InputError
 from phagompi.setup.scene import RESUMABLE, _parse_value, _toml_value, load_scene, read_toml, to_toml, toml_names
 
 TOP_KEYS = {"name", "description", "base", "out", "set", "vary"}
@@ -43,7 +44,7 @@ EXIT_FAILED = 1
 EXIT_INTERRUPTED = 4
 
 
-class SweepError(ValueError):
+class SweepError(InputError):
     """The sweep file or its overrides are wrong (one line, names the field)."""
 
 

@@ -19,6 +19,7 @@ from types import ModuleType
 
 import numpy
 
+from phagompi.core.errors import InputError
 from phagompi.core.kernels import expressions
 from phagompi.core.kernels import jit
 
@@ -32,8 +33,9 @@ except ImportError:  # pragma: no cover - numexpr is a dependency
 DTYPES = {"float64": (numpy.float64, numpy.complex128), "float32": (numpy.float32, numpy.complex64)}
 
 
-class BackendError(RuntimeError):
-    """The requested array backend cannot run here (missing library or device)."""
+class BackendError(InputError, RuntimeError):
+    """The requested array backend cannot run here (missing library or device): bad input,
+    reported in one line with exit status 2."""
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ import numpy
 from mpi4py import MPI
 
 from phagompi import __version__
+from phagompi.core.errors import InputError
 
 FORMAT_VERSION = 1
 MASK64 = (1 << 64) - 1
@@ -36,7 +37,7 @@ _GOLDEN = numpy.uint64(0x9E3779B97F4A7C15)
 _MIX = numpy.uint64(0xBF58476D1CE4E5B9)
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint cannot be used (the message names the file and the reason)."""
 
 

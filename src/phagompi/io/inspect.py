@@ -6,12 +6,14 @@ import json
 
 import h5py
 
+from phagompi.core.errors import InputError
+
 
 def describe_file(path):
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
-        raise ValueError(f"{path}: not a readable HDF5 file ({exc})") from None
+        raise InputError(f"{path}: not a readable HDF5 file ({exc})") from None
     lines = [f"{path}:"]
     with f:
         a = dict(f.attrs)

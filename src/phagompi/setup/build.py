@@ -10,6 +10,7 @@ from phagompi.physics.geometry import Substrate, place_particle
 from phagompi.core.grid import Grid
 from phagompi.physics.model import Body, Parameters, PhagocytosisModel
 from phagompi.core.operators import Operators
+from phagompi.setup.preflight import cell_center as _cell_center, check_inside, half_extents
 from phagompi.setup.scene import SceneError
 from phagompi.physics.static_fields import interface_width, relax_indicator, tanh_sphere
 
@@ -34,22 +35,7 @@ def make_grid(scene, comm=None):
 
 def cell_center_of(scene, grid):
     """cell.center, or the box centre; on a substrate, the cell starts resting on its surface."""
-    c = scene["cell"]["center"]
-    if c is not None:
-        return numpy.asarray(c, dtype=float)
-    c = [0.5 * L for L in grid.lengths]
-    if scene["substrate"]["enabled"]:
-        c[2] = scene["substrate"]["height"] + scene["cell"]["radius"]
-    return numpy.asarray(c, dtype=float)
-
-
-def _check_inside(grid, name, center, radius, margin):
-    for axis in range(3):
-        lo, hi = center[axis] - radius - margin, center[axis] + radius + margin
-        if lo < 0 or hi > grid.lengths[axis]:
-            raise SceneError(f"{name} (centre {numpy.round(center, 2).tolist()}, reach {radius:.3g} um) "
-                             f"does not fit in the box {list(grid.lengths)} um with a margin of "
-                             f"{margin:.2g} um; enlarge grid.n or move it")
+    return _cell_center(scene, grid.lengths)
 
 
 def _indicator(grid, shape):
@@ -66,7 +52,7 @@ def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static
     m = scene["model"]
     shape = place_particle(p, cell_center, cell_extent)
     margin = interface_width(m["D_phi"])
-    _check_inside(grid, f"particles.{index}", numpy.asarray(p["center"]), shape.bounding_radius(), margin)
+    check_inside(grid.lengths, f"particles.{index}", p["center"], half_extents(shape), margin)
     name = f"particle {index}"
     if static and name in static:
         phi, psi = static[name]
@@ -102,7 +88,7 @@ def build(scene, comm=None, grid=None, initial_rho=None, V0=None, static=None):
     m = scene["model"]
     rc = scene["cell"]["radius"]
     center = cell_center_of(scene, grid)
-    _check_inside(grid, "the cell", center, rc, interface_width(m["D_rho"]))
+    check_inside(grid.lengths, "the cell", center, [rc] * 3, interface_width(m["D_rho"]))
     bodies = []
     if scene["substrate"]["enabled"]:
         bodies.append(make_substrate_body(scene, grid, ops, static))

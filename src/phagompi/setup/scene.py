@@ -16,8 +16,10 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
+from phagompi.core.errors import InputError
 
-class SceneError(ValueError):
+
+class SceneError(InputError):
     """A scene field is missing, unknown, or out of range (one line, names the field)."""
 
 
@@ -107,6 +109,39 @@ TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
 
 # what a resume may change: the end time and how the run reports
 RESUMABLE = {("time", "t_end"), ("time", "progress_every")} | {("output", k) for k in SECTIONS["output"]}
+
+
+def first_difference(a, b, ignore=RESUMABLE, unplaced=False):
+    """The first key (``section.key`` or ``particles.i.key``) whose value differs between the
+    resolved scenes ``a`` and ``b``, with both values, or None; keys in ``ignore`` (pairs
+    (section, key)) do not count.  With ``unplaced``, a particle's centre or axis that ``b``
+    leaves to the run (None, presented later) does not count either: ``a`` may be the same run
+    after the particle was placed."""
+    for section in SECTIONS:
+        for key in SECTIONS[section]:
+            va, vb = a[section].get(key), b[section].get(key)
+            if (section, key) not in ignore and va != vb:
+                return f"{section}.{key}", va, vb
+    pa, pb = a["particles"], b["particles"]
+    if len(pa) != len(pb):
+        return "particles", f"{len(pa)} particle(s)", f"{len(pb)} particle(s)"
+    for i, (p, q) in enumerate(zip(pa, pb)):
+        for key in PARTICLE:
+            if unplaced and key in ("center", "axis") and q.get(key) is None and q["appear_time"] > 0:
+                continue
+            if p.get(key) != q.get(key):
+                return f"particles.{i}.{key}", p.get(key), q.get(key)
+    return None
+
+
+def format_value(v):
+    """A scene value for a message: numbers rounded to 10 digits (38.4, not 38.400000000000006),
+    lists alike."""
+    if isinstance(v, bool) or not isinstance(v, (numbers.Real, list, tuple)):
+        return repr(v)
+    if isinstance(v, numbers.Real):
+        return f"{v:.10g}"
+    return "[" + ", ".join(format_value(x) for x in v) + "]"
 
 
 def toml_names(package, folder):
