@@ -4,6 +4,9 @@
   otherwise skips every MPI test and exits 0, which would hide a broken parallel path.
 * A failure on one rank aborts the whole job (``MPI.COMM_WORLD.Abort``) after printing the
   report, instead of leaving the other ranks waiting in a collective until CI times out.
+* pytest-mpi's closing "MPI Information" section (on every rank: the MPI library's whole build
+  configuration, MPICH's ``MPICH CC: ...`` lines, and mpi4py's settings) is replaced by one
+  line from rank 0.
 """
 
 import sys
@@ -45,3 +48,15 @@ def pytest_sessionfinish(session, exitstatus):
         if comm.Get_rank() == 0:
             sys.stderr.write("\nno MPI test ran on %d ranks: failing the session\n" % comm.Get_size())
         session.exitstatus = 1
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    for plugin in config.pluginmanager.get_plugins():
+        if type(plugin).__name__ == "MPIPlugin" and hasattr(plugin, "_is_testing_mpi"):
+            if plugin._is_testing_mpi and MPI.COMM_WORLD.Get_rank() == 0:
+                vendor, version = MPI.get_vendor()
+                terminalreporter.write_line(
+                    "MPI: %s %s, %d rank(s)" % (vendor, ".".join(map(str, version)),
+                                                MPI.COMM_WORLD.Get_size()))
+            plugin._is_testing_mpi = False      # its summary prints only under this flag

@@ -42,6 +42,15 @@ def _release_plans():
     for grid in list(_LIVE):
         grid.close()
 
+
+def _destroy_engines(*engines):
+    """Free the MPI resources of transform engines (once: the grid's close or its collection;
+    a grid dropped without close() otherwise leaks them: MPICH's 'yaksa: N leaked handle pool
+    objects' at exit)."""
+    for fft in engines:
+        if fft is not None and hasattr(fft, "destroy") and _comm.mpi_alive():
+            fft.destroy()
+
 from phagompi.core.backend import Backend, get_backend, real_and_complex, set_threads
 from phagompi.core.fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
 
@@ -147,6 +156,7 @@ class Grid:
         else:
             self.physical = self.real
         self._build_wavenumbers()
+        self._release = weakref.finalize(self, _destroy_engines, self._fft, self._fft_pad)
         _LIVE.add(self)
 
     def _make_engines(self, decomposition, planner):
@@ -171,9 +181,7 @@ class Grid:
 
     def close(self):
         """Release the transform plans' MPI resources (the grid is unusable afterwards)."""
-        for fft in (self._fft, self._fft_pad):
-            if fft is not None and hasattr(fft, "destroy") and _comm.mpi_alive():
-                fft.destroy()
+        self._release()
         self._fft = self._fft_pad = None
         _LIVE.discard(self)
 
