@@ -78,9 +78,14 @@ class CUDARuntimeError(RuntimeError):
 class _Runtime:
     CUDARuntimeError = CUDARuntimeError
 
+    FREE, TOTAL = 16 * 2 ** 30, 16 * 2 ** 30     # bytes (a test may set FREE smaller)
+
     @staticmethod
     def getDeviceCount():  # noqa: N802
         return 1
+
+    def memGetInfo(self):  # noqa: N802
+        return self.FREE, self.TOTAL
 
 
 class _Device:

@@ -77,6 +77,10 @@ def prepare_output(out, comm, overwrite):
     return out
 
 
+def _rounded(values):
+    return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
+
+
 def describe_scene(scene):
     m, c = scene["model"], scene["cell"]
     lines = [f"scene {scene['name']} ({scene['origin']}): {scene['description']}",
@@ -86,10 +90,10 @@ def describe_scene(scene):
              f"  cell: radius {c['radius']:g} um; time: t_end {scene['time']['t_end']:g} s, "
              f"dt {scene['time']['dt']:g} s, scheme {scene['time']['scheme']}"]
     for i, p in enumerate(scene["particles"]):
-        geo = {"sphere": f"radius {p['radius']:g}",
-               "spheroid": f"semi-axes {p['semi_axes']}",
-               "spherocylinder": f"radius {p['radius']:g}, length {p['length']}"}[p["shape"]]
-        where = (f"centre {p['center']}" if p["center"] is not None else
+        geo = (f"semi-axes {_rounded(p['semi_axes'])}" if p["shape"] == "spheroid" else
+               f"radius {p['radius']:g}" + (f", length {p['length']:g}"
+                                            if p["shape"] == "spherocylinder" else ""))
+        where = (f"centre {_rounded(p['center'])}" if p["center"] is not None else
                  f"touching at theta {p['theta']:g} deg, {p['contact']} first")
         lines.append(f"  particle {i}: {p['shape']} {geo}, {where}, kappa {p['kappa']:g}, "
                      f"beta {p['beta']:g}" + (f", presented at t = {p['appear_time']:g} s"

@@ -224,20 +224,22 @@ def _split(count, parts):
     return -(-count // parts)
 
 
-def local_sizes(scene, ranks):
-    """(largest local real block, largest local spectral block, FFT stages) in points, for the
-    physical layout (3/2-padded with that dealiasing) on ``ranks`` ranks."""
+def local_sizes(scene, ranks, padded=False):
+    """(largest local real block, largest local spectral block) in points on ``ranks`` ranks,
+    of the grid or (``padded``) of its 3/2-padded twin, and the FFT stages of its plan."""
     from mpi4py import MPI  # noqa: PLC0415
 
     n = list(scene["grid"]["n"])
+    if padded:
+        n = [int(math.ceil(1.5 * v)) for v in n]
     if scene["numerics"]["decomposition"] == "slab" or ranks == 1:
         dims = [ranks, 1]
     else:
         dims = MPI.Compute_dims(ranks, 2)
     spec = [n[0], n[1], n[2] // 2 + 1]
-    real = [int(math.ceil(1.5 * v)) for v in n] if scene["numerics"]["dealias"] == "3/2" else n
-    nr = _split(real[0], dims[0]) * _split(real[1], dims[1]) * real[2]
+    nr = _split(n[0], dims[0]) * _split(n[1], dims[1]) * n[2]
     ns = spec[0] * _split(spec[1], dims[0]) * _split(spec[2], dims[1])
+    # one collapsed stage on one rank; the 3/2 plans do not collapse
     stages = 1 if ranks == 1 and scene["numerics"]["dealias"] != "3/2" else (2 if dims[1] == 1 else 3)
     return nr, ns, stages
 
@@ -276,14 +278,16 @@ def estimate_memory(scene, ranks):
     """Bytes of arrays per rank (the largest rank) a run of ``scene`` on ``ranks`` ranks holds
     at its peak, FFT buffers included, libraries not (:data:`LIBRARY_BYTES`)."""
     itemsize = 4 if scene["numerics"]["dtype"] == "float32" else 8
-    nr, ns, fft_stages = local_sizes(scene, ranks)
+    nr, ns, stages = local_sizes(scene, ranks)
     real, spectral, real_spectral = array_counts(scene)
     if scene["numerics"]["backend"] == "cupy":
-        spectral += 2          # cuFFT: a new output per transform and its work area
+        fft = 2 * 2 * ns                # cuFFT: a new output per transform and its work area
     else:
-        real += 1              # FFTW: the plan's real array and its complex stages
-        spectral += 2 * fft_stages - 1
-    return itemsize * (nr * real + ns * (2 * spectral + real_spectral))
+        fft = nr + 2 * (2 * stages - 1) * ns      # FFTW: the plan's real array, complex stages
+    if scene["numerics"]["dealias"] == "3/2":     # the fields live on the padded grid
+        pr, ps, pstages = local_sizes(scene, ranks, padded=True)
+        nr, fft = pr, fft + pr + 2 * (2 * pstages - 1) * ps
+    return itemsize * (nr * real + ns * (2 * spectral + real_spectral) + fft)
 
 
 def available_host_memory():

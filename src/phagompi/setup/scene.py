@@ -312,7 +312,7 @@ def resolve(raw):
     scene["particles"] = [_resolve_particle(i, p, m) for i, p in enumerate(particles)]
     t = scene["time"]
     if t["output_every"] < t["dt"]:
-        raise SceneError(f"time.output_every = {t['output_every']}: must be >= time.dt = {t['dt']}")
+        raise SceneError(f"time.output_every = {t['output_every']:g}: must be >= time.dt = {t['dt']:g}")
     return scene
 
 
