@@ -1,5 +1,5 @@
 # phagompi: two commands from a bare Debian machine.
-#   make test   -- set up (once), then the serial tests and the MPI tests on 2 ranks
+#   make test   -- set up (once), then the serial tests, the MPI tests on 2 ranks and on 4
 #   make demo   -- set up (once), then the built-in demo scene on 2 ranks
 SHELL := /bin/bash
 VENV ?= .venv
@@ -10,7 +10,7 @@ STAMP := $(VENV)/.setup-done
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup test test-serial test-mpi demo bench clean
+.PHONY: setup test test-serial test-mpi test-mpi4 demo bench clean
 
 setup: $(STAMP)
 
@@ -21,6 +21,7 @@ $(STAMP): pyproject.toml tools/setup.sh
 test: setup
 	$(MAKE) --no-print-directory test-serial
 	$(MAKE) --no-print-directory test-mpi
+	$(MAKE) --no-print-directory test-mpi4
 
 test-serial: setup
 	$(PY) -m pytest --with-mpi -q
@@ -29,6 +30,10 @@ test-serial: setup
 # failed assert and fails the session when no MPI test ran; timeout is a last resort
 test-mpi: setup
 	timeout 1800 mpirun -n $(NP) $(PY) -m mpi4py -m pytest --with-mpi -m mpi -q -p no:cacheprovider
+
+# the 2x2 pencil of the clusters: 4 ranks against 1, oversubscribed (MPICH needs no flag)
+test-mpi4: setup
+	timeout 600 mpirun -n 4 $(PY) -m mpi4py -m pytest --with-mpi -m mpi4 -q -p no:cacheprovider tests/test_pencil4.py
 
 demo: setup
 	mpirun -n $(NP) $(VENV)/bin/phagompi run demo --overwrite

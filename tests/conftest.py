@@ -16,6 +16,7 @@ from mpi4py import MPI
 
 
 def pytest_configure(config):
+    config.addinivalue_line("markers", "mpi4: the 4-rank (2x2 pencil) check, run by make test-mpi4")
     if MPI.COMM_WORLD.Get_size() > 1 and not config.getoption("--with-mpi", default=False):
         raise pytest.UsageError("running on %d ranks without --with-mpi would skip every MPI test"
                                 % MPI.COMM_WORLD.Get_size())
