@@ -1,5 +1,5 @@
 # phagompi: two commands from a bare Debian machine.
-#   make test   -- set up (once), then the serial tests, the MPI tests on 2 ranks and on 4
+#   make test   -- set up (once), then the serial tests and the MPI tests on 2 ranks
 #   make demo   -- set up (once), then the built-in demo scene on 2 ranks
 SHELL := /bin/bash
 VENV ?= .venv
