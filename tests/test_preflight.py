@@ -16,6 +16,7 @@ import pytest
 from mpi4py import MPI
 
 import fakecupy
+from test_checkpoint import SMALL, shared_tmp
 from phagompi.commands import run as run_module
 from phagompi.commands.run import resume_run, run_scene
 from phagompi.core.backend import BackendError
@@ -24,16 +25,6 @@ from phagompi.io.checkpoint import CheckpointError, list_checkpoints
 from phagompi.physics.geometry import Spherocylinder, Spheroid, unit
 from phagompi.setup import preflight as pf
 from phagompi.setup.scene import SceneError, builtin_names, load_scene
-
-SMALL = ["grid.n=32", "cell.radius=5", "particles.0.radius=2", "time.dt=0.05",
-         "cell.center=[12.8,12.8,11.0]", "numerics.reference=none", "output.checkpoint_every=0.5",
-         "output.checkpoint_wall=0", "time.progress_every=100"]
-
-
-def shared_tmp(tmp_path_factory, name):
-    comm = MPI.COMM_WORLD
-    path = str(tmp_path_factory.mktemp(name)) if comm.Get_rank() == 0 else None
-    return Path(comm.bcast(path, root=0))
 
 
 def phagompi(*args, ranks=1, env=None):
