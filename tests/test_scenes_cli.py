@@ -129,12 +129,18 @@ def test_builtin_scene_runs_coarse(tmp_path, name):
 
 
 def test_reference_refuses_a_cell_without_bulk(tmp_path):
-    """A cell barely larger than the interface around a big bead has no bulk: refused."""
+    """A cell barely larger than the interface around a big bead has no bulk: refused, after
+    the two retries at half the step (24^3 and reference_dt 0.08 instead of 32^3 and 0.02: the
+    same three runs and refusal, rho_max 0.02 instead of 0.01, 5x less CPU time)."""
     from phagompi.simulation.reference import a_full
     from mpi4py import MPI
 
-    scene = load_scene("demo", ["grid.n=32", "cell.radius=2", "particles.0.radius=6",
-                                "numerics.reference_t_max=25", "cell.center=[12.8,12.8,12.8]"])
+    scene = load_scene("demo", ["grid.n=24", "cell.radius=2", "particles.0.radius=6",
+                                "numerics.reference_t_max=25", "cell.center=[9.6,9.6,9.6]",
+                                "numerics.reference_dt=0.08"])
     os.environ["PHAGOMPI_CACHE"] = str(tmp_path)
-    with pytest.raises(SceneError, match="reference run for A_full"):
-        a_full(scene, 0, MPI.COMM_SELF)
+    log = []
+    with pytest.raises(SceneError, match="reference run for A_full: the cell around the particle "
+                                         "has no bulk"):
+        a_full(scene, 0, MPI.COMM_SELF, log=log.append)
+    assert sum("retrying with reference_dt" in line for line in log) == 2
