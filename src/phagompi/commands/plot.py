@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from phagompi.analysis.plotting import KINDS, make_plots
+from phagompi.core.errors import InputError
 
 
 def _view(text):
     try:
         elev, azim = (float(x) for x in text.split(","))
     except ValueError:
-        raise ValueError(f"--view {text!r}: expected ELEV,AZIM in degrees, e.g. 25,-60") from None
+        raise InputError(f"--view {text!r}: expected ELEV,AZIM in degrees, e.g. 25,-60") from None
     return elev, azim
 
 

@@ -34,6 +34,7 @@ from mpi4py import MPI
 from phagompi.core.comm import print0
 from phagompi.setup.scene import (RESUMABLE, load_scene, parse_value, read_toml, to_toml, toml_names,
                                    toml_value)
+from phagompi.core.errors import InputError
 
 TOP_KEYS = {"name", "description", "base", "out", "set", "vary"}
 RANGE_KEYS = {"start", "stop", "num", "step"}
@@ -45,7 +46,7 @@ EXIT_FAILED = 1
 EXIT_INTERRUPTED = 4
 
 
-class SweepError(ValueError):
+class SweepError(InputError):
     """The sweep file or its overrides are wrong (one line, names the field)."""
 
 

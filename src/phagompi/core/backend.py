@@ -24,6 +24,7 @@ from types import ModuleType
 
 import numpy
 
+from phagompi.core.errors import InputError
 from phagompi.core.kernels import expressions
 from phagompi.core.kernels import jit
 
@@ -38,8 +39,9 @@ BACKENDS = ("numpy", "cupy")
 DTYPES = {"float64": (numpy.float64, numpy.complex128), "float32": (numpy.float32, numpy.complex64)}
 
 
-class BackendError(RuntimeError):
-    """The requested array backend cannot run here (missing library or device)."""
+class BackendError(InputError, RuntimeError):
+    """The requested array backend cannot run here (missing library or device): bad input,
+    reported in one line with exit status 2."""
 
 
 #: the engines that evaluate element-wise expressions, best first

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy
 
+from phagompi.core.errors import InputError
+
 
 def observables_arrays(directory):
     """``observables.csv`` of a run as ``{column: array}`` in the file's column order.
@@ -28,13 +30,13 @@ def observables_arrays(directory):
     give empty arrays.  ValueError when the file is missing."""
     path = Path(directory) / "observables.csv"
     if not path.is_file():
-        raise ValueError(f"{directory}: no observables.csv (not a phagompi run directory)")
+        raise InputError(f"{directory}: no observables.csv (not a phagompi run directory)")
     with open(path, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
         rows = list(reader)
     if not header:
-        raise ValueError(f"{path}: has no header")
+        raise InputError(f"{path}: has no header")
     columns = {}
     for j, name in enumerate(header):
         texts = [r[j] if j < len(r) else "" for r in rows]
@@ -94,12 +96,12 @@ def read_fields(directory, t=None, kind=None):
     verified by their checksums and transformed back on one rank.  ValueError when the directory
     holds neither."""
     if kind not in (None, "snapshot", "checkpoint"):
-        raise ValueError(f"kind = {kind!r}: 'snapshot', 'checkpoint' or None (both)")
+        raise InputError(f"kind = {kind!r}: 'snapshot', 'checkpoint' or None (both)")
     sources = [s for s in field_sources(directory) if kind in (None, s[1])]
     if not sources:
         what = {None: "no snapshots and no valid checkpoint", "snapshot": "no snapshots",
                 "checkpoint": "no valid checkpoint"}[kind]
-        raise ValueError(f"{directory}: {what} to read fields from")
+        raise InputError(f"{directory}: {what} to read fields from")
     if t is None:
         t_found, kind, path = max(sources, key=lambda s: s[0])
     else:
@@ -114,7 +116,7 @@ def _from_snapshot(directory, t, path):
 
     scene_path = Path(directory) / "scene.toml"
     if not scene_path.is_file():
-        raise ValueError(f"{directory}: no scene.toml (needed for the grid spacing)")
+        raise InputError(f"{directory}: no scene.toml (needed for the grid spacing)")
     scene = tomllib.loads(scene_path.read_text())
     with h5py.File(path, "r") as f:
         rho = numpy.ascontiguousarray(f["rho"][...].T)          # stored [z, y, x]
