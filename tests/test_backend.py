@@ -247,7 +247,7 @@ def test_the_gpu_check_script_runs_on_the_fake(monkeypatch, capsys):
     out = capsys.readouterr().out
     assert status == 0, out
     assert out.count(": ok (") == 2 and "correctness: ok" in out
-    assert "   16  float64" in out and "   16  float32" in out and "7b+4f" in out
+    assert "   16  float64" in out and "   16  float32" in out and "7b+5f" in out
 
 
 def test_the_gpu_check_refuses_cleanly_without_cupy(monkeypatch, capsys):

@@ -23,10 +23,11 @@ The model knows nothing of the integrator.
 
 Cost of one right-hand side (one particle with actin, the common case): 7 backward transforms
 (rho, the three components of grad rho, p) and 4 forward ones (the rho terms, the three actin
-components), plus 6 backward ones for the Hessian when the surface-tension correction is on;
+components), a fifth forward one for w = rho (1 - rho) with the implicit volume constraint
+(the default), plus 6 backward ones for the Hessian when the surface-tension correction is on;
 7 spectral passes to feed them (a copy of rho_hat and of each p_hat, because FFTW's
 complex-to-real transform destroys its input, and i k rho_hat per gradient component); one
-reduction for delta; and the element-wise passes, each written into a work array that its
+reduction (delta, or the three integrals of the implicit constraint); and the element-wise passes, each written into a work array that its
 forward transform may then destroy: one compiled loop for every term (engine numba), or
 1 + (bodies with actin sources) + 3 passes (numexpr, CUDA: the rho terms, each s_b, the three
 actin components).  The work arrays are allocated once per set of active bodies.
