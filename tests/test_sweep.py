@@ -147,8 +147,10 @@ def test_dry_run_prints_the_table_and_writes_nothing(tmp_path, capsys):
 
 # ----------------------------------------------------------------------- running
 def test_a_failed_and_an_unstable_case_do_not_stop_the_others(tmp_path, capsys):
-    # dt 0.07 does not divide t_end (bad input at run time), dt 0.25 blows up, dt 0.05 runs
-    path = write_sweep(tmp_path, {"time.dt": "[0.07, 0.25, 0.05]"}, **{"time.t_end": 1.5})
+    # dt 0.07 does not divide t_end (bad input at run time), dt 0.25 blows up (with the explicit
+    # volume constraint, stable below about 0.08 s here), dt 0.05 runs
+    path = write_sweep(tmp_path, {"time.dt": "[0.07, 0.25, 0.05]"},
+                       **{"time.t_end": 1.5, "numerics.constraint": "explicit"})
     out = tmp_path / "o"
     assert main(["sweep", str(path), "--out", str(out)]) == 1
     rows = summary(out)
