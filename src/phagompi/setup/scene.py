@@ -38,8 +38,8 @@ SECTIONS = {
     },
     "time": {
         "t_end": ("num", 50.0, 0.0, 1e7, "end time, s"),
-        "dt": ("num", 0.01, 1e-7, 10.0, "time step, s"),
-        "scheme": ("choice", "paper", tuple(SCHEMES), None, "time integrator"),
+        "dt": ("num", 0.05, 1e-7, 10.0, "time step, s (the first step with adaptive)"),
+        "scheme": ("choice", "etdrk2", tuple(SCHEMES), None, "time integrator"),
         "tol": ("num", 1e-4, 1e-12, 1.0, "adaptive: error per step (RMS, relative to rho)"),
         "dt_max": ("num", 1.0, 1e-7, 1e3, "adaptive: largest step, s"),
         "dt_min": ("num", 1e-8, 1e-12, 1.0, "adaptive: smallest step before giving up, s"),
