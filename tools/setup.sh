@@ -1,14 +1,26 @@
 #!/usr/bin/env bash
-# Idempotent set-up of everything phagompi needs, from a bare Debian machine:
-#   Debian packages (MPICH, parallel HDF5 for MPICH, FFTW), a project venv,
-#   mpi4py built against MPICH, h5py built against parallel HDF5, mpi4py-fft
-#   built against FFTW, and phagompi itself (editable, with test extras).
-# Source builds go through pip's wheel cache, so a second run takes seconds.
+# Idempotent set-up of everything phagompi needs: a project venv, mpi4py built against an MPI,
+# h5py built against a parallel HDF5 built with that MPI, mpi4py-fft built against FFTW, and
+# phagompi itself (editable, with test extras).  Two ways to get MPI, HDF5 and FFTW:
+#
+#   site stack (clusters; no root, no apt): MPICC set, or an `mpicc` on PATH that is not
+#     Debian's /usr/bin/mpicc (what `module load openmpi hdf5 fftw` gives).  HDF5 from HDF5_DIR
+#     (or HDF5_ROOT), else pkg-config (HDF5_PKGCONFIG_NAME, hdf5-<mpi>, hdf5), else h5pcc on
+#     PATH; FFTW from FFTW_ROOT/FFTW_DIR, FFTW_INCLUDE_DIR/FFTW_LIBRARY_DIR, else pkg-config
+#     fftw3, else the compiler's default paths.
+#   Debian stack (default on Debian when no other mpicc is on PATH): Debian's MPICH, parallel
+#     HDF5 for MPICH and FFTW (apt-get, with sudo when not root, only what is missing); it uses
+#     /usr/bin/mpicc.mpich and hdf5-mpich explicitly, whatever /usr/bin/mpicc points to.
+#
+# It prints what it found before building (`tools/setup.sh --dry-run`: only that) and stops
+# with one line naming what is missing.
+# Source builds go through pip's wheel cache, so a second run takes seconds; the MPI-linked
+# builds of a site stack are cached apart, per stack (pip's cache key knows no MPI).
 set -euo pipefail
 
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
-APT_PKGS="mpich libmpich-dev libhdf5-mpich-dev libfftw3-dev pkg-config"
+DEBIAN_PKGS="mpich libmpich-dev libhdf5-mpich-dev libfftw3-dev pkg-config"
 
 # Pinned versions: the source builds below are cached by pip under these names.
 MPI4PY_VERSION=4.1.2
@@ -16,21 +28,187 @@ H5PY_VERSION=3.16.0
 MPI4PY_FFT_VERSION=2.0.6
 
 say() { printf '[setup] %s\n' "$*"; }
+die() { printf '[setup] ERROR: %s\n' "$*" >&2; exit 1; }
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
 
-missing=""
-for p in $APT_PKGS; do
-    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
-done
-if [ -n "$missing" ]; then
-    say "installing Debian packages:$missing"
-    SUDO=""
-    [ "$(id -u)" -eq 0 ] || SUDO="sudo"
-    $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq $missing >/dev/null
+# ---- which stack ------------------------------------------------------------------------------
+path_mpicc=$(command -v mpicc 2>/dev/null || true)
+if [ -n "${MPICC:-}" ]; then
+    stack=site; why="MPICC=$MPICC"
+elif [ -n "$path_mpicc" ] && [ "$path_mpicc" != /usr/bin/mpicc ]; then
+    stack=site; MPICC=$path_mpicc; why="mpicc on PATH"
+elif command -v dpkg-query >/dev/null && command -v apt-get >/dev/null; then
+    stack=debian; why="Debian, no site mpicc on PATH"
+elif [ -n "$path_mpicc" ]; then
+    stack=site; MPICC=$path_mpicc; why="mpicc on PATH"
 else
-    say "Debian packages present"
+    die "no MPI: no mpicc on PATH and no apt-get; load your site's modules (e.g. module load openmpi hdf5 fftw) or set MPICC=/path/to/mpicc (docs/setup.md, Clusters)"
 fi
 
+if [ "$stack" = debian ]; then
+    missing=""
+    for p in $DEBIAN_PKGS; do
+        dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+    done
+    if [ -n "$missing" ]; then
+        SUDO=""
+        if [ "$(id -u)" -ne 0 ]; then
+            command -v sudo >/dev/null ||
+                die "missing Debian packages:$missing; install them as root (apt-get install$missing), or load your site's MPI, HDF5 and FFTW modules so that mpicc is on PATH"
+            SUDO="sudo"
+        fi
+        say "installing Debian packages:$missing"
+        $SUDO apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq $missing >/dev/null
+    else
+        say "Debian packages present"
+    fi
+    MPICC=/usr/bin/mpicc.mpich
+    MPIEXEC=${MPIEXEC:-/usr/bin/mpiexec.mpich}
+fi
+
+# ---- MPI: what mpicc compiles against (from mpi.h's macros; nothing is run) --------------------
+[ -x "$(command -v "$MPICC" 2>/dev/null)" ] ||
+    die "MPICC=$MPICC is not an executable; load your site's MPI module or point MPICC at its mpicc"
+MPICC=$(command -v "$MPICC")
+printf '#include <mpi.h>\n' > "$TMP/v.c"
+"$MPICC" -E -dM "$TMP/v.c" > "$TMP/mpi.macros" 2>"$TMP/mpi.err" ||
+    die "$MPICC cannot compile '#include <mpi.h>': $(head -1 "$TMP/mpi.err")"
+macro() { awk -v m="$1" '$1 == "#define" && $2 == m {$1 = $2 = ""; gsub(/^ +|"/, ""); print; exit}' "$TMP/mpi.macros"; }
+if [ -n "$(macro OMPI_MAJOR_VERSION)" ]; then
+    mpi_name="Open MPI $(macro OMPI_MAJOR_VERSION).$(macro OMPI_MINOR_VERSION).$(macro OMPI_RELEASE_VERSION)"; flavour=openmpi
+elif [ -n "$(macro I_MPI_VERSION)" ]; then
+    mpi_name="Intel MPI $(macro I_MPI_VERSION)"; flavour=impi
+elif [ -n "$(macro CRAY_MPICH_VERSION)" ]; then
+    mpi_name="Cray MPICH $(macro CRAY_MPICH_VERSION)"; flavour=mpich
+elif [ -n "$(macro MVAPICH2_VERSION)" ]; then
+    mpi_name="MVAPICH2 $(macro MVAPICH2_VERSION)"; flavour=mpich
+elif [ -n "$(macro MPICH_VERSION)" ]; then
+    mpi_name="MPICH $(macro MPICH_VERSION)"; flavour=mpich
+else
+    mpi_name="MPI $(macro MPI_VERSION).$(macro MPI_SUBVERSION) (implementation not recognised)"; flavour=mpi
+fi
+if [ -z "${MPIEXEC:-}" ]; then
+    # the launcher beside mpicc: mpicc.openmpi -> mpiexec.openmpi, else mpiexec or mpirun
+    d=$(dirname "$MPICC"); b=$(basename "$MPICC")
+    for l in ${b/mpicc/mpiexec} ${b/mpicc/mpirun} mpiexec mpirun; do
+        [ "$l" != "$b" ] && [ -x "$d/$l" ] && { MPIEXEC=$d/$l; break; }
+    done
+fi
+MPIEXEC=${MPIEXEC:-$(command -v mpiexec 2>/dev/null || true)}
+# the libmpi a program built by mpicc loads (to catch an HDF5 built with another MPI)
+libmpi_of() { ldd "$1" 2>/dev/null | awk '$1 ~ /^libmpi/ && $3 ~ /^\// {print $3}' | xargs -r readlink -f | sort -u | paste -sd ' '; }
+printf '#include <mpi.h>\nint main(int c, char **v) { MPI_Init(&c, &v); return MPI_Finalize(); }\n' > "$TMP/m.c"
+"$MPICC" "$TMP/m.c" -o "$TMP/m" 2>"$TMP/mpi.err" || die "$MPICC cannot link an MPI program: $(head -1 "$TMP/mpi.err")"
+mpi_lib=$(libmpi_of "$TMP/m")
+
+# ---- parallel HDF5 ----------------------------------------------------------------------------
+parallel_h5() {  # $1: include dir; prints the HDF5 version when its H5pubconf.h is parallel
+    local conf="$1/H5pubconf.h"
+    [ -f "$conf" ] || return 1
+    grep -q '^#define H5_HAVE_PARALLEL 1' "$conf" || { echo serial; return 0; }
+    awk '$2 == "H5_VERSION" {gsub(/"/, "", $3); print $3}' "$conf"
+}
+have_pc() { command -v pkg-config >/dev/null && pkg-config --exists "$1" 2>/dev/null; }
+pc_incdirs() { pkg-config --cflags-only-I "$1" | tr ' ' '\n' | sed -n 's/^-I//p'; }
+hdf5_how=""; hdf5_version=""; serial_seen=""
+if [ "$stack" = debian ]; then
+    HDF5_PKGCONFIG_NAME=hdf5-mpich
+fi
+try_hdf5_dir() {
+    local v; v=$(parallel_h5 "$1/include") || return 1
+    if [ "$v" = serial ]; then serial_seen="$1"; return 1; fi
+    hdf5_version=$v; HDF5_DIR=$1; hdf5_how="HDF5_DIR=$1"
+}
+try_hdf5_pc() {
+    have_pc "$1" || return 1
+    local d v
+    for d in $(pc_incdirs "$1"); do
+        v=$(parallel_h5 "$d") || continue
+        if [ "$v" = serial ]; then serial_seen="pkg-config $1"; return 1; fi
+        hdf5_version=$v; HDF5_PKGCONFIG_NAME=$1; hdf5_how="pkg-config $1"; return 0
+    done
+    return 1
+}
+if [ -n "${HDF5_DIR:-${HDF5_ROOT:-}}" ]; then
+    d=${HDF5_DIR:-$HDF5_ROOT}; unset HDF5_DIR
+    if ! try_hdf5_dir "$d"; then
+        [ -n "$serial_seen" ] && what="is a serial HDF5" || what="has no include/H5pubconf.h"
+        die "HDF5_DIR=$d $what; point HDF5_DIR at the parallel HDF5 built with $mpi_name"
+    fi
+else
+    for name in ${HDF5_PKGCONFIG_NAME:-} hdf5-$flavour hdf5-mpi hdf5; do
+        try_hdf5_pc "$name" && break
+    done
+    if [ -z "$hdf5_how" ] && command -v h5pcc >/dev/null; then
+        try_hdf5_dir "$(dirname "$(dirname "$(command -v h5pcc)")")" || true
+    fi
+    [ -n "$hdf5_how" ] ||
+        die "no parallel HDF5${serial_seen:+ (only a serial one: $serial_seen)}: load your site's parallel HDF5 module built with $mpi_name (e.g. module load hdf5-mpi, cray-hdf5-parallel) or set HDF5_DIR=/its/prefix"
+fi
+
+if [ -n "${HDF5_DIR:-}" ]; then
+    hdf5_libdirs="$HDF5_DIR/lib $HDF5_DIR/lib64"
+else
+    hdf5_libdirs="$(pkg-config --libs-only-L "$HDF5_PKGCONFIG_NAME" | sed 's/-L//g') $(pkg-config --variable=libdir "$HDF5_PKGCONFIG_NAME")"
+fi
+for d in $hdf5_libdirs; do
+    [ -e "$d/libhdf5.so" ] || continue
+    h5_lib=$(libmpi_of "$d/libhdf5.so")
+    [ -z "$h5_lib" ] || [ -z "$mpi_lib" ] || [ "$h5_lib" = "$mpi_lib" ] ||
+        die "mixed MPI stack: mpicc ($mpi_name) links $mpi_lib, the HDF5 from $hdf5_how links $h5_lib; load the HDF5 built with this MPI"
+    break
+done
+
+# ---- FFTW -------------------------------------------------------------------------------------
+fftw_how="compiler default paths"
+fftw_root=${FFTW_ROOT:-${FFTW_DIR:-}}
+if [ -n "$fftw_root" ]; then
+    [ -d "$fftw_root" ] || die "FFTW_ROOT=$fftw_root is not a directory; point it at the FFTW prefix (lib/libfftw3.so, include/fftw3.h)"
+    FFTW_INCLUDE_DIR=${FFTW_INCLUDE_DIR:-$fftw_root/include}
+    if [ -z "${FFTW_LIBRARY_DIR:-}" ]; then
+        FFTW_LIBRARY_DIR=$fftw_root/lib
+        [ -e "$fftw_root/lib64/libfftw3.so" ] && FFTW_LIBRARY_DIR=$fftw_root/lib64
+    fi
+    fftw_how="FFTW_ROOT=$fftw_root"
+elif [ -n "${FFTW_LIBRARY_DIR:-}" ]; then
+    fftw_how="FFTW_LIBRARY_DIR=$FFTW_LIBRARY_DIR"
+elif have_pc fftw3; then
+    FFTW_INCLUDE_DIR=$(pkg-config --variable=includedir fftw3)
+    FFTW_LIBRARY_DIR=$(pkg-config --variable=libdir fftw3)
+    fftw_how="pkg-config fftw3"
+fi
+fftw_link() {  # $1: library name (fftw3, fftw3f)
+    local p=${1#fftw3}; p=fftw${p}_
+    printf '#include <fftw3.h>\nint main(void) { %splan q = %splan_dft_1d(4, 0, 0, FFTW_FORWARD, FFTW_ESTIMATE); return q != 0; }\n' "$p" "$p" > "$TMP/f.c"
+    "$MPICC" "$TMP/f.c" -o "$TMP/f" ${FFTW_INCLUDE_DIR:+-I"$FFTW_INCLUDE_DIR"} \
+        ${FFTW_LIBRARY_DIR:+-L"$FFTW_LIBRARY_DIR"} -l"$1" -lm >/dev/null 2>&1
+}
+fftw_link fftw3 ||
+    die "no FFTW 3 ($fftw_how: cannot link -lfftw3 with fftw3.h): load your site's FFTW module (e.g. module load fftw) or set FFTW_ROOT=/its/prefix (lib/libfftw3.so, include/fftw3.h)"
+fftw_single=yes; fftw_link fftw3f || fftw_single="no (libfftw3f missing: float32 runs fall back to numpy's FFT or fail)"
+# mpi4py-fft's setup.py reads these two
+[ -z "${FFTW_INCLUDE_DIR:-}" ] || export FFTW_INCLUDE_DIR
+[ -z "${FFTW_LIBRARY_DIR:-}" ] || export FFTW_LIBRARY_DIR
+
+# ---- Python -----------------------------------------------------------------------------------
+command -v "$PYTHON" >/dev/null || die "no $PYTHON: load your site's Python module (3.10 or newer) or set PYTHON=/path/to/python3"
+"$PYTHON" -c 'import sys, venv; sys.exit(sys.version_info < (3, 10))' 2>/dev/null ||
+    die "$PYTHON is older than 3.10 or lacks venv: load a newer Python module or set PYTHON=/path/to/python3"
+[ -f "$("$PYTHON" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')/Python.h" ] ||
+    die "$PYTHON has no Python.h (headers needed to build mpi4py and h5py): load a Python module with headers or install python3-dev"
+
+say "stack: $stack ($why)"
+say "  MPI      $mpi_name, mpicc $MPICC"
+say "  launcher ${MPIEXEC:-none next to mpicc or on PATH (start runs with srun)}${MPIEXEC:+ ($("$MPIEXEC" --version 2>&1 | grep -m1 -E '[0-9]+\.[0-9]+' | tr -s ' ' | sed 's/^ //'))}"
+say "  libmpi   ${mpi_lib:-not seen by ldd (static?)}"
+say "  HDF5     $hdf5_version, parallel, from $hdf5_how"
+say "  FFTW     from $fftw_how; single precision: $fftw_single"
+say "  Python   $(command -v "$PYTHON") $("$PYTHON" -c 'import platform; print(platform.python_version())'), venv $VENV"
+[ "${1:-}" != --dry-run ] || exit 0
+
+# ---- venv and builds --------------------------------------------------------------------------
 if [ ! -x "$VENV/bin/python" ]; then
     say "creating venv $VENV"
     "$PYTHON" -m venv "$VENV"
@@ -42,7 +220,23 @@ PIP="$PY -m pip --disable-pip-version-check -q"
 # (with isolation pip compiles a second mpi4py inside the build env; seen to take 21 GB).
 $PIP install --upgrade "pip>=24" setuptools wheel "cython>=3" pkgconfig "numpy>=1.26,<3"
 
-have() { $PY - "$1" "$2" <<'EOF'
+# The stack the MPI-linked packages are built against; a venv built against another is rebuilt.
+stack_id="$mpi_name|$(readlink -f "$MPICC")|$hdf5_how|$fftw_how|$($PY -c 'import sys; print(sys.version)')"
+stack_file="$VENV/phagompi-stack.txt"
+reinstall=""
+if [ -f "$stack_file" ] && [ "$(head -1 "$stack_file")" != "$stack_id" ]; then
+    say "the venv was built against another stack ($(head -1 "$stack_file" | cut -d'|' -f1)): rebuilding mpi4py, h5py, mpi4py-fft"
+    reinstall="--force-reinstall --no-deps"
+fi
+CACHE=""
+if [ "$stack" = site ]; then
+    # pip keys its wheel cache by sdist URL and Python only: one cache per stack.
+    pipcache=$($PIP cache dir 2>/dev/null || true)
+    [ -n "$pipcache" ] &&
+        CACHE="--cache-dir $pipcache/phagompi-$(printf '%s' "$stack_id" | sha256sum | cut -c1-12)"
+fi
+
+have() { [ -z "$reinstall" ] && $PY - "$1" "$2" <<'EOF'
 import sys
 from importlib.metadata import version, PackageNotFoundError
 try:
@@ -53,38 +247,71 @@ EOF
 }
 
 if ! have mpi4py "$MPI4PY_VERSION"; then
-    say "mpi4py $MPI4PY_VERSION against MPICH (first time: a few minutes)"
-    MPICC=mpicc $PIP install --no-build-isolation --no-binary mpi4py "mpi4py==$MPI4PY_VERSION"
+    say "mpi4py $MPI4PY_VERSION against $mpi_name (first time: a few minutes)"
+    MPICC=$MPICC $PIP install $CACHE $reinstall --no-build-isolation --no-binary mpi4py "mpi4py==$MPI4PY_VERSION"
 fi
 if ! have h5py "$H5PY_VERSION"; then
-    say "h5py $H5PY_VERSION against parallel HDF5 (first time: several minutes)"
-    HDF5_MPI=ON CC=mpicc HDF5_PKGCONFIG_NAME=hdf5-mpich \
-        $PIP install --no-build-isolation --no-binary h5py "h5py==$H5PY_VERSION"
+    say "h5py $H5PY_VERSION against parallel HDF5 $hdf5_version (first time: several minutes)"
+    HDF5_MPI=ON CC=$MPICC ${HDF5_DIR:+HDF5_DIR=$HDF5_DIR} ${HDF5_PKGCONFIG_NAME:+HDF5_PKGCONFIG_NAME=$HDF5_PKGCONFIG_NAME} \
+        $PIP install $CACHE $reinstall --no-build-isolation --no-binary h5py "h5py==$H5PY_VERSION"
 fi
 if ! have mpi4py-fft "$MPI4PY_FFT_VERSION"; then
     say "mpi4py-fft $MPI4PY_FFT_VERSION against FFTW"
-    $PIP install --no-build-isolation --no-binary mpi4py-fft "mpi4py-fft==$MPI4PY_FFT_VERSION"
+    $PIP install $CACHE $reinstall --no-build-isolation --no-binary mpi4py-fft "mpi4py-fft==$MPI4PY_FFT_VERSION"
+fi
+printf '%s\n' "$stack_id" > "$stack_file"
+
+# The launcher of the MPI mpi4py links: make test-mpi, make demo and the tests use it.
+if [ -n "${MPIEXEC:-}" ]; then
+    printf '#!/bin/sh\n# the launcher of the MPI this venv was built against (tools/setup.sh)\nexec %s "$@"\n' \
+        "$MPIEXEC" > "$VENV/bin/mpiexec"
+    chmod +x "$VENV/bin/mpiexec"
 fi
 
 say "phagompi (editable, with test extras)"
 $PIP install --no-build-isolation -e ".[test]"
 
-# Fail loudly on a wrong stack rather than at the first test.
+# Fail loudly on a wrong stack rather than at the first test.  First, without loading either
+# library: the libmpi that mpi4py and h5py's HDF5 link must be the same one.
+$PY - <<'EOF'
+import glob, os, subprocess, sys
+from importlib.util import find_spec
+
+def libmpi(package, pattern):
+    found = {}
+    for ext in glob.glob(os.path.join(find_spec(package).submodule_search_locations[0], pattern)):
+        out = subprocess.run(["ldd", ext], capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            parts = line.split()
+            if parts and parts[0].startswith("libmpi") and "=>" in parts and parts[2] != "not":
+                found[os.path.realpath(parts[2])] = parts[0]
+    return found
+
+errors = []
+a, b = libmpi("mpi4py", "MPI.*.so"), libmpi("h5py", "h5.*.so")
+if a and b and set(a) != set(b):
+    errors.append("mixed MPI stack: mpi4py links %s, h5py's HDF5 links %s; load one MPI and "
+                  "the HDF5 built with it, then rerun (the venv is rebuilt)"
+                  % (", ".join(sorted(a)), ", ".join(sorted(b))))
+elif not (a and b):
+    print("[setup] note: libmpi not seen by ldd in %s (static link?): consistency not checked"
+          % " and ".join(n for n, f in (("mpi4py", a), ("h5py", b)) if not f))
+for missing in [l for f in (a, b) for l in f if not os.path.exists(l)]:
+    errors.append("missing library " + missing)
+if errors:
+    for e in errors:
+        print("[setup] ERROR:", e, file=sys.stderr)
+    sys.exit(1)
+EOF
 $PY - <<'EOF'
 import sys
 import h5py, mpi4py
 from mpi4py import MPI
 from mpi4py_fft.fftw import FFTW_ESTIMATE  # noqa: F401 (FFTW backend compiled)
-errors = []
+lib = MPI.Get_library_version().splitlines()[0].strip()
 if not h5py.get_config().mpi:
-    errors.append("h5py was built without MPI (h5py.get_config().mpi is False)")
-lib = MPI.Get_library_version()
-if "MPICH" not in lib:
-    errors.append("mpi4py does not link MPICH: " + lib.splitlines()[0])
-if errors:
-    for e in errors:
-        print("[setup] ERROR:", e, file=sys.stderr)
+    print("[setup] ERROR: h5py was built without MPI (h5py.get_config().mpi is False)", file=sys.stderr)
     sys.exit(1)
 print("[setup] ok: mpi4py %s (%s), h5py %s with MPI, HDF5 %s"
-      % (mpi4py.__version__, lib.splitlines()[0].strip(), h5py.__version__, h5py.version.hdf5_version))
+      % (mpi4py.__version__, lib, h5py.__version__, h5py.version.hdf5_version))
 EOF
