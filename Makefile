@@ -1,4 +1,5 @@
-# phagompi: two commands from a bare Debian machine.
+# phagompi: two commands from a bare Debian machine, or on a cluster with its modules loaded
+# (docs/setup.md, Clusters).
 #   make test   -- set up (once), then the serial tests and the MPI tests on 2 ranks
 #   make demo   -- set up (once), then the built-in demo scene on 2 ranks
 SHELL := /bin/bash
@@ -6,9 +7,17 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 NP ?= 2
 STAMP := $(VENV)/.setup-done
-# each rank is one process with one thread; MPICH's mpirun needs no flags as root or on 2 cores
+# each rank is one process with one thread
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
+# the launcher of the MPI mpi4py was built against (tools/setup.sh writes it into the venv)
+MPIEXEC = $(if $(wildcard $(VENV)/bin/mpiexec),$(VENV)/bin/mpiexec,mpirun)
+# Open MPI's mpirun refuses more ranks than cores, and root, without these; MPICH ignores them
+export OMPI_MCA_rmaps_base_oversubscribe ?= 1
+ifeq ($(shell id -u),0)
+export OMPI_ALLOW_RUN_AS_ROOT ?= 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
+endif
 
 .PHONY: setup test test-serial test-mpi demo bench clean
 
@@ -28,10 +37,10 @@ test-serial: setup
 # -m mpi4py: an uncaught exception on one rank aborts the job; tests/conftest.py aborts on a
 # failed assert and fails the session when no MPI test ran; timeout is a last resort
 test-mpi: setup
-	timeout 1800 mpirun -n $(NP) $(PY) -m mpi4py -m pytest --with-mpi -m mpi -q -p no:cacheprovider
+	timeout 1800 $(MPIEXEC) -n $(NP) $(PY) -m mpi4py -m pytest --with-mpi -m mpi -q -p no:cacheprovider
 
 demo: setup
-	mpirun -n $(NP) $(VENV)/bin/phagompi run demo --overwrite
+	$(MPIEXEC) -n $(NP) $(VENV)/bin/phagompi run demo --overwrite
 
 bench: setup
 	$(VENV)/bin/phagompi bench fft --n 128

@@ -136,6 +136,25 @@ def cli(*args, env=None):
     return [sys.executable, "-m", "phagompi.commands.cli", *args]
 
 
+OPEN_MPI = "Open MPI" in MPI.Get_library_version()
+
+
+def mpirun(n, *args):
+    """``mpiexec -n N ARGS``: the launcher of the MPI this venv was built against (tools/setup.sh
+    writes it into the venv), with the variables Open MPI's needs as root or on few cores."""
+    launcher = Path(sys.executable).parent / "mpiexec"
+    return [str(launcher) if launcher.exists() else "mpirun", "-n", str(n), *args]
+
+
+def mpirun_env():
+    env = dict(os.environ)
+    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+    if os.geteuid() == 0:
+        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    return env
+
+
 def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):
     out = tmp_path / "run"
     sets = sum((["--set", s] for s in SMALL + ["time.t_end=2"]), [])
@@ -152,28 +171,33 @@ def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):
     assert [float(x["t"]) for x in rows] == pytest.approx([0.5 * i for i in range(5)])
 
 
-def test_sigterm_to_a_two_rank_run_checkpoints_and_resumes(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGUSR1], ids=["SIGTERM", "SIGUSR1"])
+def test_a_signal_to_mpirun_checkpoints_and_resumes_on_two_ranks(tmp_path, signum):
+    if signum == signal.SIGTERM and OPEN_MPI:
+        pytest.skip("Open MPI's mpirun does not forward SIGTERM: it kills the ranks (SIGUSR1 is "
+                    "forwarded; srun forwards both)")
     out = tmp_path / "run"
     sets = sum((["--set", s] for s in SMALL[:-3] + ["time.t_end=400", "time.dt=0.02",
                                                      "output.checkpoint_every=0"]), [])
-    proc = subprocess.Popen(["mpirun", "-n", "2", *cli("run", "demo", "--out", str(out), *sets)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(mpirun(2, *cli("run", "demo", "--out", str(out), *sets)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=mpirun_env())
     csv_path = out / "observables.csv"
     deadline = time.time() + 120
     while time.time() < deadline and (not csv_path.exists() or len(csv_path.read_text().splitlines()) < 4):
         time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 4, output
-    assert "checkpoint" in output and "SIGTERM" in output
+    assert "checkpoint" in output and signal.Signals(signum).name in output
     assert (out / "run.status").read_text() == "interrupted\n"
     ck = list_checkpoints(out / "checkpoints")
     assert len(ck) == 1
     with h5py.File(ck[0], "r") as f:
         t_stop, rows = float(f.attrs["t"]), int(f.attrs["observables_rows"])
     t_end = 0.5 * int(t_stop / 0.5) + 1.0
-    r = subprocess.run(["mpirun", "-n", "2", *cli("resume", str(out), "--set", f"time.t_end={t_end}")],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(mpirun(2, *cli("resume", str(out), "--set", f"time.t_end={t_end}")),
+                       capture_output=True, text=True, timeout=300, env=mpirun_env())
     assert r.returncode == 0, r.stdout + r.stderr
     assert (out / "run.status").read_text() == "done\n"
     ts = [float(x["t"]) for x in csv.DictReader(open(csv_path))]

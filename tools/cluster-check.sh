@@ -12,7 +12,9 @@
 #    shims for apt-get, apt, dpkg-query and sudo first that fail and log the call.
 # 3. As that user, in a fresh clone of this repository's current branch (committed state):
 #    `make setup` (the site-stack path), `make test-serial` (1 rank; the tests that start
-#    mpirun use Open MPI's) and `make test-mpi` (2 ranks under Open MPI's mpirun), each timed.
+#    mpirun use Open MPI's), `make test-mpi` (2 ranks under Open MPI's mpirun) and
+#    tools/job-check.sh (jobs/long-run.slurm with PHAGOMPI_LAUNCHER=mpirun: stopped by SIGUSR1,
+#    resumed), each timed.
 # It ends with a summary: the times, the pytest summaries, whether a shim was called, and the
 # alternatives afterwards.  Its exit status is 0 only if every step passed.
 set -uo pipefail
@@ -99,15 +101,16 @@ step setup "cd phagompi && id && command -v mpicc && make setup"
 if [ -z "$SETUP_ONLY" ] && [ "${rc[setup]}" -eq 0 ]; then
     step test1 "cd phagompi && make test-serial"
     step test2 "cd phagompi && make test-mpi"
+    step job "cd phagompi && bash tools/job-check.sh"
 fi
 
 # ---- summary ---------------------------------------------------------------------------------
 log "summary ($BRANCH $COMMIT, user $CHECK_USER, Open MPI from $SITE)"
 log "  apt-get install as root: ${t_apt} s"
 ok=0
-for s in clone setup test1 test2; do
+for s in clone setup test1 test2 job; do
     [ -n "${rc[$s]:-}" ] || continue
-    summary=$(grep -E '^(=+ )?[0-9]+ (passed|failed)|^\[setup\] (ok|ERROR)' "$WORK/$s.log" | sed 's/=//g' | paste -sd '|')
+    summary=$(grep -E '^(=+ )?[0-9]+ (passed|failed)|^\[setup\] (ok|ERROR)|^job check' "$WORK/$s.log" | sed 's/=//g' | paste -sd '|')
     log "  $s: exit status ${rc[$s]}, $(( took[$s] / 60 )) min $(( took[$s] % 60 )) s ${summary:+ -- $summary}"
     [ "${rc[$s]}" -eq 0 ] || ok=1
 done
@@ -115,5 +118,5 @@ if [ -s "$WORK/shim-calls.log" ]; then log "  FAIL: the set-up called: $(paste -
 else log "  apt-get, dpkg-query, sudo: never called"; fi
 log "  alternatives now: $(alt_now | tr '\n' ';')"
 [ "$(alt_now)" = "$before" ] || { log "  FAIL: alternatives changed"; ok=1; }
-log "  logs: $WORK/{setup,test1,test2}.log"
+log "  logs: $WORK/{setup,test1,test2,job}.log"
 exit $ok

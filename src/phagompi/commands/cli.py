@@ -251,7 +251,10 @@ def main(argv=None):
         status = args.func(args)
         if status == 4 and comm.Get_size() > 1:
             # stopped by a signal, checkpoint written and files closed.  MPICH's mpirun, having
-            # forwarded the signal, reports 0 for a plain exit; MPI_Abort hands it the status.
+            # forwarded the signal, reports 0 for a plain exit; MPI_Abort hands the status to it
+            # and to Open MPI's mpirun alike (both measured; each prints an abort notice).
+            _print0(f"phagompi: exit status {status} (stopped by a signal, checkpoint written), "
+                    "handed to the launcher through MPI_Abort", file=sys.stderr)
             sys.stdout.flush()
             sys.stderr.flush()
             comm.Barrier()

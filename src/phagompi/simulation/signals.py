@@ -4,6 +4,11 @@ The handler only records the signal; the time loop agrees on it collectively aft
 step (:meth:`phagompi.simulation.loop.Simulation._control`), writes a checkpoint and stops with
 exit status 4, so that no rank leaves the loop alone.
 
+The signal must reach the ranks.  ``srun`` and MPICH's ``mpirun`` forward SIGTERM and SIGUSR1
+to them; Open MPI's ``mpirun`` forwards SIGUSR1 (and SIGUSR2) but answers SIGTERM and SIGINT by
+killing the ranks about at once, before any checkpoint: under Open MPI's ``mpirun`` stop a run
+with SIGUSR1 (``jobs/*.slurm`` do).
+
 Flags nest (a sweep's flag around each run's): a flag installed over another takes over a
 signal the outer one had already seen, and hands its own back to it on restore.
 """
