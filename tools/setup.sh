@@ -271,47 +271,6 @@ fi
 say "phagompi (editable, with test extras)"
 $PIP install --no-build-isolation -e ".[test]"
 
-# Fail loudly on a wrong stack rather than at the first test.  First, without loading either
-# library: the libmpi that mpi4py and h5py's HDF5 link must be the same one.
-$PY - <<'EOF'
-import glob, os, subprocess, sys
-from importlib.util import find_spec
-
-def libmpi(package, pattern):
-    found = {}
-    for ext in glob.glob(os.path.join(find_spec(package).submodule_search_locations[0], pattern)):
-        out = subprocess.run(["ldd", ext], capture_output=True, text=True).stdout
-        for line in out.splitlines():
-            parts = line.split()
-            if parts and parts[0].startswith("libmpi") and "=>" in parts and parts[2] != "not":
-                found[os.path.realpath(parts[2])] = parts[0]
-    return found
-
-errors = []
-a, b = libmpi("mpi4py", "MPI.*.so"), libmpi("h5py", "h5.*.so")
-if a and b and set(a) != set(b):
-    errors.append("mixed MPI stack: mpi4py links %s, h5py's HDF5 links %s; load one MPI and "
-                  "the HDF5 built with it, then rerun (the venv is rebuilt)"
-                  % (", ".join(sorted(a)), ", ".join(sorted(b))))
-elif not (a and b):
-    print("[setup] note: libmpi not seen by ldd in %s (static link?): consistency not checked"
-          % " and ".join(n for n, f in (("mpi4py", a), ("h5py", b)) if not f))
-for missing in [l for f in (a, b) for l in f if not os.path.exists(l)]:
-    errors.append("missing library " + missing)
-if errors:
-    for e in errors:
-        print("[setup] ERROR:", e, file=sys.stderr)
-    sys.exit(1)
-EOF
-$PY - <<'EOF'
-import sys
-import h5py, mpi4py
-from mpi4py import MPI
-from mpi4py_fft.fftw import FFTW_ESTIMATE  # noqa: F401 (FFTW backend compiled)
-lib = MPI.Get_library_version().splitlines()[0].strip()
-if not h5py.get_config().mpi:
-    print("[setup] ERROR: h5py was built without MPI (h5py.get_config().mpi is False)", file=sys.stderr)
-    sys.exit(1)
-print("[setup] ok: mpi4py %s (%s), h5py %s with MPI, HDF5 %s"
-      % (mpi4py.__version__, lib, h5py.__version__, h5py.version.hdf5_version))
-EOF
+# Fail loudly on a wrong stack rather than at the first test (tools/check_stack.py: one MPI
+# library under mpi4py and h5py's HDF5, h5py with MPI, mpi4py-fft's FFTW backend).
+$PY tools/check_stack.py
