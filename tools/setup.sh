@@ -54,7 +54,8 @@ if [ "$stack" = debian ]; then
     if [ -n "$missing" ]; then
         SUDO=""
         if [ "$(id -u)" -ne 0 ]; then
-            command -v sudo >/dev/null ||
+            # sudo without a password, or one asked on a terminal
+            { command -v sudo >/dev/null && { sudo -n true 2>/dev/null || [ -t 0 ]; }; } ||
                 die "missing Debian packages:$missing; install them as root (apt-get install$missing), or load your site's MPI, HDF5 and FFTW modules so that mpicc is on PATH"
             SUDO="sudo"
         fi
