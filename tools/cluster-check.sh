@@ -21,7 +21,8 @@ set -uo pipefail
 
 [ "$(id -u)" -eq 0 ] || { echo "cluster-check: run as root (it installs packages and creates a user)" >&2; exit 2; }
 SETUP_ONLY=""; [ "${1:-}" = --setup-only ] && SETUP_ONLY=1
-REPO=$(git -C "$(dirname "$0")/.." rev-parse --show-toplevel)
+# (bash reads a script as it runs: run a copy if you edit the checkout meanwhile, with REPO set)
+REPO=${REPO:-$(git -C "$(dirname "$0")/.." rev-parse --show-toplevel)}
 BRANCH=$(git -C "$REPO" rev-parse --abbrev-ref HEAD)
 COMMIT=$(git -C "$REPO" rev-parse --short HEAD)
 CHECK_USER=${CHECK_USER:-phagocheck}

@@ -120,7 +120,7 @@ fi
 try_hdf5_dir() {
     local v; v=$(parallel_h5 "$1/include") || return 1
     if [ "$v" = serial ]; then serial_seen="$1"; return 1; fi
-    hdf5_version=$v; HDF5_DIR=$1; hdf5_how="HDF5_DIR=$1"
+    hdf5_version=$v; HDF5_DIR=$1; hdf5_how="HDF5_DIR=$1"; unset HDF5_PKGCONFIG_NAME
 }
 try_hdf5_pc() {
     have_pc "$1" || return 1
@@ -253,7 +253,7 @@ if ! have mpi4py "$MPI4PY_VERSION"; then
 fi
 if ! have h5py "$H5PY_VERSION"; then
     say "h5py $H5PY_VERSION against parallel HDF5 $hdf5_version (first time: several minutes)"
-    HDF5_MPI=ON CC=$MPICC ${HDF5_DIR:+HDF5_DIR=$HDF5_DIR} ${HDF5_PKGCONFIG_NAME:+HDF5_PKGCONFIG_NAME=$HDF5_PKGCONFIG_NAME} \
+    env HDF5_MPI=ON CC="$MPICC" ${HDF5_DIR:+HDF5_DIR=$HDF5_DIR} ${HDF5_PKGCONFIG_NAME:+HDF5_PKGCONFIG_NAME=$HDF5_PKGCONFIG_NAME} \
         $PIP install $CACHE $reinstall --no-build-isolation --no-binary h5py "h5py==$H5PY_VERSION"
 fi
 if ! have mpi4py-fft "$MPI4PY_FFT_VERSION"; then
