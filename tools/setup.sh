@@ -232,7 +232,7 @@ fi
 CACHE=""
 if [ "$stack" = site ]; then
     # pip keys its wheel cache by sdist URL and Python only: one cache per stack.
-    pipcache=$($PIP cache dir 2>/dev/null || true)
+    pipcache=$($PY -m pip --disable-pip-version-check cache dir 2>/dev/null || true)  # not -q: it silences this
     [ -n "$pipcache" ] &&
         CACHE="--cache-dir $pipcache/phagompi-$(printf '%s' "$stack_id" | sha256sum | cut -c1-12)"
 fi
