@@ -12,7 +12,7 @@ import numexpr
 import pytest
 
 import fakecupy
-from phagompi import expressions
+from phagompi.core.kernels import expressions
 from phagompi.core.backend import BackendError, get_backend, kernel_source
 from phagompi.setup.build import build
 from phagompi.core.grid import Grid

@@ -5,7 +5,7 @@ import numpy as np
 import numexpr
 import pytest
 
-from phagompi import expressions, jit
+from phagompi.core.kernels import expressions, jit
 from phagompi.physics.model import PhagocytosisModel
 from phagompi.core.timesteppers import ETDRK2, PaperScheme
 

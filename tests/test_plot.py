@@ -12,7 +12,7 @@ import numpy
 import pytest
 from mpi4py import MPI
 
-from phagompi import plotting, render3d
+from phagompi.analysis import plotting, render3d
 from phagompi.setup.scene import load_scene, to_toml
 
 N, DX = 32, 0.8

@@ -2,7 +2,7 @@
 
 import pytest
 
-from phagompi import reference
+from phagompi.simulation import reference
 from phagompi.setup.scene import SceneError
 
 

@@ -3,7 +3,7 @@
 import json
 import math
 
-from phagompi import workprecision as wp
+from phagompi.commands import workprecision as wp
 
 
 def test_quick_study_errors_shrink_with_dt_and_outputs_are_written(tmp_path):
