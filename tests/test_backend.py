@@ -238,7 +238,7 @@ def test_a_gpu_checkpoint_restarts_on_the_cpu_and_back(monkeypatch, tmp_path):
 def test_the_gpu_check_script_runs_on_the_fake(monkeypatch, capsys):
     """benchmarks/gpu_check.sh's driver end to end (tiny sizes): its checks pass and it prints
     the table."""
-    from phagompi import gpucheck
+    from phagompi.commands import gpucheck
 
     fakecupy.install(monkeypatch)
     status = gpucheck.main(["--check-n", "16", "--check-steps", "2", "--sizes", "16",
@@ -250,7 +250,7 @@ def test_the_gpu_check_script_runs_on_the_fake(monkeypatch, capsys):
 
 
 def test_the_gpu_check_refuses_cleanly_without_cupy(monkeypatch, capsys):
-    from phagompi import gpucheck
+    from phagompi.commands import gpucheck
 
     monkeypatch.setitem(sys.modules, "cupy", None)
     assert gpucheck.main([]) == 2

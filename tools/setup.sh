@@ -103,6 +103,17 @@ libmpi_of() { ldd "$1" 2>/dev/null | awk '$1 ~ /^libmpi/ && $3 ~ /^\// {print $3
 printf '#include <mpi.h>\nint main(int c, char **v) { MPI_Init(&c, &v); return MPI_Finalize(); }\n' > "$TMP/m.c"
 "$MPICC" "$TMP/m.c" -o "$TMP/m" 2>"$TMP/mpi.err" || die "$MPICC cannot link an MPI program: $(head -1 "$TMP/mpi.err")"
 mpi_lib=$(libmpi_of "$TMP/m")
+# The extensions are linked with Python's LIBDIR (-L/usr/lib/...) ahead of mpicc's own flags: a
+# libmpi.so of another MPI there (Debian's alternatives, a system MPI) would be linked instead.
+# The MPI's library directories go first (LDFLAGS); a test link the same way must agree.
+pylibdir=$("$PYTHON" -c 'import sysconfig; print(sysconfig.get_config_var("LIBDIR") or "")' 2>/dev/null || true)
+if [ "$stack" = site ]; then
+    mpi_libdirs=$("$MPICC" -show 2>/dev/null | tr ' ' '\n' | sed -n 's/^-L//p' | paste -sd ' ' || true)
+    [ -z "$mpi_libdirs" ] || { LDFLAGS="$(printf -- '-L%s ' $mpi_libdirs)${LDFLAGS:-}"; export LDFLAGS; }
+fi
+"$MPICC" ${LDFLAGS:-} "$TMP/m.c" ${pylibdir:+-L"$pylibdir"} -o "$TMP/m2" 2>/dev/null &&
+    [ "$(libmpi_of "$TMP/m2")" != "$mpi_lib" ] &&
+    die "linked like a Python extension, $MPICC loads $(libmpi_of "$TMP/m2") instead of $mpi_lib (a libmpi.so of another MPI in $pylibdir): set LDFLAGS=-L<the directory of this MPI's libmpi.so>"
 
 # ---- parallel HDF5 ----------------------------------------------------------------------------
 parallel_h5() {  # $1: include dir; prints the HDF5 version when its H5pubconf.h is parallel
@@ -203,7 +214,7 @@ command -v "$PYTHON" >/dev/null || die "no $PYTHON: load your site's Python modu
 say "stack: $stack ($why)"
 say "  MPI      $mpi_name, mpicc $MPICC"
 say "  launcher ${MPIEXEC:-none next to mpicc or on PATH (start runs with srun)}${MPIEXEC:+ ($("$MPIEXEC" --version 2>&1 | grep -m1 -E '[0-9]+\.[0-9]+' | tr -s ' ' | sed 's/^ //'))}"
-say "  libmpi   ${mpi_lib:-not seen by ldd (static?)}"
+say "  libmpi   ${mpi_lib:-not seen by ldd (static?)}${LDFLAGS:+; LDFLAGS=$LDFLAGS}"
 say "  HDF5     $hdf5_version, parallel, from $hdf5_how"
 say "  FFTW     from $fftw_how; single precision: $fftw_single"
 say "  Python   $(command -v "$PYTHON") $("$PYTHON" -c 'import platform; print(platform.python_version())'), venv $VENV"
@@ -222,7 +233,7 @@ PIP="$PY -m pip --disable-pip-version-check -q"
 $PIP install --upgrade "pip>=24" setuptools wheel "cython>=3" pkgconfig "numpy>=1.26,<3"
 
 # The stack the MPI-linked packages are built against; a venv built against another is rebuilt.
-stack_id="$mpi_name|$(readlink -f "$MPICC")|$hdf5_how|$fftw_how|$($PY -c 'import sys; print(sys.version)')"
+stack_id="$mpi_name|$(readlink -f "$MPICC")|$hdf5_how|$fftw_how|${LDFLAGS:-}|$($PY -c 'import sys; print(sys.version)')"
 stack_file="$VENV/phagompi-stack.txt"
 reinstall=""
 if [ -f "$stack_file" ] && [ "$(head -1 "$stack_file")" != "$stack_id" ]; then
