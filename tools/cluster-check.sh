@@ -111,7 +111,8 @@ log "  apt-get install as root: ${t_apt} s"
 ok=0
 for s in clone setup test1 test2 job; do
     [ -n "${rc[$s]:-}" ] || continue
-    summary=$(grep -E '^(=+ )?[0-9]+ (passed|failed)|^\[setup\] (ok|ERROR)|^job check' "$WORK/$s.log" | sed 's/=//g' | paste -sd '|')
+    summary=$(sed 's/\x1b\[[0-9;]*m//g' "$WORK/$s.log" |
+              grep -a -E '^(=+ )?[0-9]+ (passed|failed)|^\[setup\] (ok|ERROR)|^job check' | sed 's/=//g' | paste -sd '|')
     log "  $s: exit status ${rc[$s]}, $(( took[$s] / 60 )) min $(( took[$s] % 60 )) s ${summary:+ -- $summary}"
     [ "${rc[$s]}" -eq 0 ] || ok=1
 done
