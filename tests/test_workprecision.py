@@ -1,4 +1,5 @@
-"""The work-precision study in its quick form: it runs every scheme, and the errors behave."""
+"""The work-precision study in its quick form (the demo's first 1.6 s): every scheme runs, the
+observed orders are the schemes' orders, and the outputs are written."""
 
 import json
 import math
@@ -6,17 +7,27 @@ import math
 from phagompi.commands import workprecision as wp
 
 
-def test_quick_study_errors_shrink_with_dt_and_outputs_are_written(tmp_path):
-    res = wp.study(quick=True, log=lambda *a: None)
-    cases = res["grids"]["0.8"]["cases"]
-    by = {(c["scheme"], c["dt"] if c["scheme"] != "adaptive" else c["tol"]): c for c in cases}
-    for scheme in ("paper", "etdrk2"):
-        coarse, fine = by[(scheme, 0.04)], by[(scheme, 0.02)]
-        assert fine["err_A"] < coarse["err_A"] / 1.8          # at least first order
-        assert fine["steps"] == 2 * coarse["steps"]
-    assert by[("etdrk2", 0.02)]["rhs"] == 2 * by[("etdrk2", 0.02)]["steps"]
-    assert math.isfinite(by[("adaptive", 1e-3)]["err_A"])
+def test_quick_study_orders_tolerance_and_outputs(tmp_path):
+    res = wp.study(quick=True, log=lambda *a: None, partial=tmp_path / "partial.json")
+    g = res["scenes"]["demo dx 0.8"]
+    by = {(wp._label(c), wp._value(c)): c for c in g["cases"]}
+    # every dt divides the output interval, so every run has the reference's output times
+    assert all(math.isfinite(c["err_A"]) for c in g["cases"])
+    # observed orders between dt 0.1 and 0.05: paper first order, etdrk2 second order
+    assert 0.8 < by[("paper", 0.05)]["order_A"] < 1.5
+    assert 1.7 < by[("etdrk2", 0.05)]["order_A"] < 3.0
+    assert by[("etdrk2", 0.05)]["steps"] == 2 * by[("etdrk2", 0.1)]["steps"] == 32
+    assert by[("etdrk2", 0.05)]["rhs"] == 2 * by[("etdrk2", 0.05)]["steps"]
+    # the old explicit constraint at its stable dt: first order too, same size of error as paper
+    assert 0.5 < by[("paper-expl", 0.04)]["err_A"] / (0.8 * by[("paper", 0.05)]["err_A"]) < 2.0
+    # adaptive lands within 2x of its tolerance
+    assert by[("adaptive", 1e-3)]["err_A"] <= 2e-3
+    # float32 is compared with float64 at the same scheme and dt
+    assert 0 < by[("etdrk2-f32", 0.05)]["f32_minus_f64_A"] < 1e-2
+    assert res["targets"]["3"][0]["cost_ratio"] > 0
     wp.write_json(res, tmp_path / "wp.json")
     wp.plot(res, tmp_path / "wp.png")
-    assert json.loads((tmp_path / "wp.json").read_text())["grids"]["0.8"]["n"] == 40
+    assert json.loads((tmp_path / "wp.json").read_text())["scenes"]["demo dx 0.8"]["n"] == [40, 40, 40]
+    assert json.loads((tmp_path / "partial.json").read_text())["quick"] is True
     assert (tmp_path / "wp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "target 3" in wp.table(res)
