@@ -17,7 +17,7 @@ included), so the normalisation cancels out of the comparison.  Speed: wall time
 loop (max over ranks), steps, right-hand-side evaluations, rejected steps.  Observed orders come
 from successive dt of each fixed-dt ladder.
 
-Space error (the ``space`` section): the demo with ETDRK2 at dt 0.1 at dx 0.8 (40^3),
+Space error (the ``space`` section): the demo with ``adaptive`` at tol 1e-4 at dx 0.8 (40^3),
 0.5714 (56^3) and 0.4 (80^3), max over the run of |A_dx - A_0.4|.
 
 The paper's own setting (``paper``, explicit constraint, dt 1e-3, dx 0.4) is too long to run
@@ -71,11 +71,16 @@ FULL = {
                          explicit=[0.04, 0.02], float32=[0.05])),
         "sphere dx 0.8": dict(
             scene="sphere", over=SPHERE, t_end=100.0, output_every=0.4, ref_dt=0.05,
-            cases=_cases(paper=[0.2, 0.1], etdrk2=[0.2, 0.1], adaptive=[1e-3, 1e-4],
-                         explicit=[0.04])),
+            # A_full of this box: its reference run blows up at dt 0.1 and 0.05 (t = 5 s) and
+            # gives 865.256 at dt 0.025 (measured); checking that at dt 0.0125 costs more than
+            # the study, so the value is given (a normalisation, common to every case)
+            A_full=865.256,
+            cases=_cases(paper=[0.1], etdrk2=[0.1], adaptive=[1e-4], explicit=[0.04])),
     },
-    # the demo at three dx, ETDRK2 dt 0.1, the whole run
-    "space": dict(scene="demo", n=[40, 56, 80], t_end=30.0, output_every=0.2, dt=0.1),
+    # the demo at three dx, the whole run, adaptive at tol 1e-4 (time error ~5e-5, far below
+    # the space error; ETDRK2 at dt 0.1 blows up at dx 0.57 and 0.4, measured)
+    "space": dict(scene="demo", n=[40, 56, 80], t_end=30.0, output_every=0.2, scheme="adaptive",
+                  tol=1e-4),
     # the paper's setting, a 1 s window: (dx, n) -> explicit paper dts, ETDRK2 reference dt
     "paper_setting": dict(t_end=1.0, output_every=0.04, grids={0.8: 40, 0.4: 80},
                           dts=[0.008, 0.004], ref_dt=0.01),
@@ -167,7 +172,7 @@ def _orders(cases):
 
 def study_scene(cfg, log, comm):
     base = make_scene(cfg["scene"], cfg["over"], cfg["t_end"], cfg["output_every"])
-    full = _full(base, comm, log)
+    full = {0: cfg["A_full"]} if "A_full" in cfg else _full(base, comm, log)
     ref = run_case(base, "etdrk2", dt=cfg["ref_dt"], full=full)
     log(f"  reference ETDRK2 dt {cfg['ref_dt']:g}: {ref['wall']:.1f} s, {ref['status']}")
     cases = []
@@ -204,15 +209,17 @@ def study_space(cfg, log, comm):
     runs = {}
     for n in cfg["n"]:
         scene = make_scene(cfg["scene"], _demo_grid(n), cfg["t_end"], cfg["output_every"])
-        c = run_case(scene, "etdrk2", dt=cfg["dt"], full=_full(scene, comm, log))
+        c = run_case(scene, cfg["scheme"], dt=cfg.get("dt", 0.01), tol=cfg.get("tol"),
+                     full=_full(scene, comm, log))
         runs[n] = c
         log(f"  space: n {n} dx {32.0 / n:.4g}: {c['wall']:.1f} s, {c['steps']} steps, "
             f"{c['wall'] / max(c['steps'], 1):.3f} s/step, A(end) {c['A'][-1]:.5f} {c['status']}")
     finest = runs[max(cfg["n"])]
-    out = dict(dt=cfg["dt"], t_end=cfg["t_end"], runs=[])
+    out = dict(scheme=cfg["scheme"], tol=cfg.get("tol"), dt=cfg.get("dt"), t_end=cfg["t_end"],
+               runs=[])
     for n, c in runs.items():
         ea, ep, ee = error(c, finest)
-        out["runs"].append(dict(n=n, dx=32.0 / n, wall=c["wall"], steps=c["steps"],
+        out["runs"].append(dict(n=n, dx=32.0 / n, wall=c["wall"], steps=c["steps"], status=c["status"],
                                 A_end=c["A"][-1], P_end=c["P"][-1], diff_A=ea, diff_P=ep,
                                 diff_A_end=ee, t=c["t"], A=c["A"]))
     return out
@@ -256,7 +263,7 @@ def study(quick=False, log=print, partial=None):
         sections.append(("paper's setting (paper, explicit constraint), 1 s windows", results,
                          "paper_setting", study_paper_setting, plan["paper_setting"]))
     if "space" in plan:
-        sections.append(("space error, demo, ETDRK2", results, "space", study_space, plan["space"]))
+        sections.append(("space error, demo", results, "space", study_space, plan["space"]))
     sections += [(f"{name}: t_end {cfg['t_end']:g} s", results["scenes"], name, study_scene, cfg)
                  for name, cfg in plan["scenes"].items() if not name.startswith("demo")]
     for title, where, key, fn, cfg in sections:
@@ -335,7 +342,8 @@ def table(results):
                              f"{c['f32_minus_f64_A']:.2e}")
     if "space" in results:
         s = results["space"]
-        lines.append(f"space (demo, ETDRK2 dt {s['dt']:g}, t <= {s['t_end']:g} s): max |A_dx - A_0.4|")
+        lines.append(f"space (demo, {s['scheme']} {s['tol'] or s['dt']:g}, t <= {s['t_end']:g} s): "
+                     f"max |A_dx - A_0.4|")
         for r in s["runs"]:
             lines.append(f"  dx {r['dx']:.4g} (n {r['n']}): {r['diff_A']:.2e} (end {r['diff_A_end']:.2e}),"
                          f" A(end) {r['A_end']:.5f}, wall {r['wall']:.1f} s for {r['steps']} steps")
