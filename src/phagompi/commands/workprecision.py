@@ -330,8 +330,8 @@ def table(results):
              f"{'order':>6} {'wall s':>8} {'steps':>6} {'rhs':>6} {'rej':>4}"]
     for name, g in results["scenes"].items():
         lines.append(f"{name:>14} {'reference':>13} {g['ref_dt']:>8g} "
-                     f"{'Richardson':>9} {g['richardson_err_A'] or float('nan'):9.2e} "
-                     f"{'':>16} {g['ref_wall']:8.2f} {g['ref_steps']:6d}")
+                     f"{g['richardson_err_A'] or float('nan'):9.2e} {'(Richardson)':>26} "
+                     f"{g['ref_wall']:8.2f} {g['ref_steps']:6d}")
         for c in g["cases"]:
             order = f"{c['order_A']:.2f}" if "order_A" in c else ""
             lines.append(f"{name:>14} {_label(c):>13} {_value(c):>8g} {c['err_A']:9.2e} "
@@ -379,7 +379,7 @@ def plot(results, path):
         g = results["scenes"][name]
         for key in sorted({_label(c) for c in g["cases"]}):
             cs = sorted((c for c in g["cases"] if _label(c) == key and math.isfinite(c["err_A"])
-                         and c["err_A"] > 0), key=lambda c: c["wall"])
+                         and c["err_A"] > 0), key=lambda c: -_value(c))
             if cs:
                 ax.loglog([c["wall"] for c in cs], [c["err_A"] for c in cs], marker="o", label=key)
                 for c in cs:
