@@ -99,7 +99,7 @@ def cmd_bench_checkpoint(args):
 def cmd_bench_wp(args):
     from phagompi.commands import workprecision as wp
 
-    res = wp.study(quick=args.quick, log=_print0, partial=args.json)
+    res = wp.study(quick=args.quick, log=_print0)
     _print0(wp.table(res))
     if MPI.COMM_WORLD.Get_rank() == 0:
         if args.json:
