@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from mpi4py import MPI
 
@@ -230,11 +231,18 @@ def main(argv=None):
             # stopped by a signal, checkpoint written and files closed.  MPICH's mpirun, having
             # forwarded the signal, reports 0 for a plain exit; MPI_Abort hands the status to it
             # and to Open MPI's mpirun alike (both measured; each prints an abort notice).
-            _print0(f"phagompi: exit status {status} (stopped by a signal, checkpoint written), "
-                    "handed to the launcher through MPI_Abort", file=sys.stderr)
+            print0(f"phagompi: exit status {status} (stopped by a signal, checkpoint written), "
+                   "handed to the launcher through MPI_Abort", file=sys.stderr)
             sys.stdout.flush()
             sys.stderr.flush()
             comm.Barrier()
+            # rank 0 alone aborts, a moment after the barrier, so that the launcher has forwarded
+            # every rank's last lines (an abort by another rank first could drop rank 0's; seen
+            # once in the 2-rank SIGTERM test under load); the other ranks wait to be ended
+            if comm.Get_rank() == 0:
+                time.sleep(0.5)
+                comm.Abort(status)
+            time.sleep(60)
             comm.Abort(status)
         return status
     except InputError as exc:
