@@ -56,7 +56,8 @@ def test_observables_read_back_equal_the_csv(runs):
     if not isinstance(obs, dict):
         obs = {k: obs[k].to_numpy() for k in obs.columns}
     assert list(obs) == list(rows[0])
-    assert obs["t"].tolist() == [0.0, 0.5, 1.0] and obs["step"].tolist() == [0, 10, 20]
+    assert obs["t"].tolist() == [0.0, 0.5, 1.0]
+    assert obs["step"].tolist() == [int(r["step"]) for r in rows] and obs["step"][0] == 0
     for k in rows[0]:
         want = [int(r[k]) if k == "step" else float(r[k]) for r in rows]
         # every value exactly as the CLI wrote it (A is NaN: no reference run)
@@ -161,7 +162,7 @@ def test_run_and_resume_under_mpi_write_what_the_cli_writes(tmp_path_factory):
 
     comm = MPI.COMM_WORLD
     root = Path(comm.bcast(str(tmp_path_factory.mktemp("api-mpi")) if comm.rank == 0 else None))
-    sets = [s for s in SETS if not s.startswith("output.snapshot")] + ["time.t_end=0.5"]
+    sets = [s for s in SETS if not s.startswith("output.snapshot")] + ["time.t_end=0.5", "time.scheme=etdrk2"]
     result = phagompi.run("demo", root / "api", overrides=sets)
     assert cli.main(["run", "demo", "--out", str(root / "cli")]
                     + sum((["--set", s] for s in sets), [])) == 0

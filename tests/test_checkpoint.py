@@ -1,6 +1,7 @@
 """Checkpoints, exact restarts, refusals, signals and ParaView snapshots."""
 
 import csv
+import os
 import signal
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from phagompi.io.checkpoint import CheckpointError, checksum, list_checkpoints
 from phagompi.core.grid import Grid
 from phagompi.commands.run import resume_run, run_scene
 
-SMALL = ["grid.n=32", "cell.radius=5", "particles.0.radius=2", "time.dt=0.05",
+SMALL = ["grid.n=32", "cell.radius=5", "particles.0.radius=2", "time.scheme=etdrk2", "time.dt=0.05",
          "cell.center=[12.8,12.8,11.0]", "numerics.reference=none", "output.checkpoint_every=0.5",
          "output.checkpoint_wall=0", "time.progress_every=100"]
 

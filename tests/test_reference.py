@@ -78,7 +78,7 @@ def test_the_reference_says_what_it_computes_and_prints_progress_with_an_eta(mon
     monkeypatch.setattr(reference, "SANITY_HALVINGS", 0)
     scene = load_scene("demo", ["grid.n=16", "grid.dx=0.8", "cell.radius=3", "particles.0.radius=1.5",
                                 "cell.center=[6.4,6.4,5.0]", "numerics.reference_t_max=2",
-                                "time.t_end=1", "time.dt=0.01"])
+                                "time.t_end=1", "time.scheme=etdrk2", "time.dt=0.01"])
     lines = []
     with pytest.raises(SceneError):      # far too short to settle: refused, after its lines
         reference.a_full(scene, 0, MPI.COMM_WORLD, log=lines.append)

@@ -21,7 +21,7 @@ from phagompi.commands.sweep import SUMMARY_TAIL, SweepError, load_sweep, run_sw
 
 # a cell of radius 9 um and a bead of 3 um on a 32^3 grid (dx 1): about 170 steps/s on 1 core
 SMALL = {"grid.n": 32, "grid.dx": 1.0, "cell.radius": 9.0, "cell.center": [16.0, 16.0, 13.0],
-         "particles.0.radius": 3.0, "time.dt": 0.05, "time.t_end": 1.0,
+         "particles.0.radius": 3.0, "time.scheme": "etdrk2", "time.dt": 0.05, "time.t_end": 1.0,
          "time.progress_every": 100.0, "output.checkpoint_wall": 0.0}
 
 
