@@ -40,9 +40,10 @@ test-serial: setup
 test-mpi: setup
 	timeout 1800 $(MPIEXEC) -n $(NP) $(PY) -m mpi4py -m pytest --with-mpi -m mpi -q -p no:cacheprovider
 
-# the 2x2 pencil of the clusters: 4 ranks against 1, oversubscribed (MPICH needs no flag)
+# the 2x2 pencil of the clusters: 4 ranks against 1, oversubscribed (MPICH needs no flag, Open
+# MPI the oversubscribe variable above)
 test-mpi4: setup
-	timeout 600 mpirun -n 4 $(PY) -m mpi4py -m pytest --with-mpi -m mpi4 -q -p no:cacheprovider tests/test_pencil4.py
+	timeout 600 $(MPIEXEC) -n 4 $(PY) -m mpi4py -m pytest --with-mpi -m mpi4 -q -p no:cacheprovider tests/test_pencil4.py
 
 demo: setup
 	$(MPIEXEC) -n $(NP) $(VENV)/bin/phagompi run demo --overwrite
