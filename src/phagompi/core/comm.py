@@ -53,6 +53,17 @@ def print0(*args, comm=None, **kw):
         print(*args, **kw, flush=True)
 
 
+def sum_each(a, b):
+    """Element-wise sum of two sequences of numbers: an ``allreduce`` operator for a list of
+    sums in one reduction."""
+    return [x + y for x, y in zip(a, b)]
+
+
+def max_each(a, b):
+    """Element-wise maximum of two sequences: an ``allreduce`` operator for several flags."""
+    return tuple(max(x, y) for x, y in zip(a, b))
+
+
 def mpi_alive():
     """True while MPI handles may be freed (initialised and not yet finalised)."""
     return MPI is not None and MPI.Is_initialized() and not MPI.Is_finalized()

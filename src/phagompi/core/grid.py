@@ -374,7 +374,7 @@ class Grid:
         owner = all(sl.start == 0 for sl in self.spectral_slices)
         local = [float(u[0, 0, 0].real) if owner else 0.0 for u in u_hats]
         # one rank holds k = 0, the others add zeros: the sum is exact on any rank count
-        total = self.comm.allreduce(local, op=_add_lists) if self.size > 1 else local
+        total = self.comm.allreduce(local, op=_comm.sum_each) if self.size > 1 else local
         return [m * self.volume for m in total]
 
     def spectral_sum_squares(self, u_hat):
@@ -388,8 +388,3 @@ class Grid:
         """True on every rank when ``a`` is finite on every rank."""
         ok = bool(self.xp.all(self.xp.isfinite(a)))
         return self.comm.allreduce(ok, op=_comm.LAND)
-
-
-def _add_lists(a, b):
-    """Element-wise sum of two lists of floats (a reduction operator for ``allreduce``)."""
-    return [x + y for x, y in zip(a, b)]

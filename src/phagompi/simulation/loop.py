@@ -38,6 +38,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from phagompi.core.comm import max_each
 from phagompi.simulation.schedules import Schedule, ScheduleError, stride
 
 
@@ -195,7 +196,7 @@ class Simulation:
             return 0
         local = (self.signals.seen() if self.signals is not None else 0,
                  *(int(s.wall_clock_due()) for s in walls))
-        agreed = self.grid.comm.allreduce(local, op=_max_tuple)
+        agreed = self.grid.comm.allreduce(local, op=max_each)
         for s, due in zip(walls, agreed[1:]):
             s.wall_due = bool(due)
         return agreed[0]
@@ -242,7 +243,3 @@ class Simulation:
             self.rhs_evaluations += 1
             return f(state, t)
         return wrapped
-
-
-def _max_tuple(a, b):
-    return tuple(max(x, y) for x, y in zip(a, b))
