@@ -133,7 +133,7 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     if scene["numerics"]["reference"] == "auto":
         for i in range(len(scene["particles"])):
             full[i] = a_full(scene, i, comm, log=log)["A_full"]
-    problem = build(scene, comm=comm)
+    problem = build(scene, comm=comm, log=log)
     log(problem.grid.describe())
     if comm.Get_rank() == 0:
         (out / "scene.toml").write_text(to_toml(scene))
@@ -161,7 +161,7 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     grid = make_grid(scene, comm)
     names, bodies = json.loads(header["fields"]), json.loads(header["bodies"])
     state, static = load_arrays(path, grid, names, bodies)
-    problem = build(scene, grid=grid, V0=float(header["V0"]), static=static)
+    problem = build(scene, grid=grid, V0=float(header["V0"]), static=static, log=log)
     if problem.model.names != names:
         raise CheckpointError(f"{path}: holds fields {names}, this scene evolves {problem.model.names}")
     problem.state = state
