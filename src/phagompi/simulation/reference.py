@@ -1,7 +1,14 @@
 """A_full: the cell-particle overlap at full engulfment, from the paper's reference run.
 
 The paper normalises A(t) by the overlap ``Int Phi rho`` of a reference simulation with the
-particle at the centre of the cell, same parameters.  Here the reference cell starts as the
+particle at the centre of the cell, same parameters.  The particle keeps the place it has in
+the run, up to a shift by whole grid points to the box centre, and the cell is centred on
+it: Phi starts as a pixel-wise step function, whose volume
+depends on where the particle sits relative to the grid points (r_p 5: -1.43 % at the run's
+place and -0.16 % at the box centre at dx 0.8, +1.29 % apart at dx 0.533, measured), so a
+reference at another place normalised the run by another particle (A off by up to 1e-2, not
+monotone in dx); so placed, both see the same step function.  A particle presented later (``appear_time > 0``, place unknown before the
+run) is put at the box centre.  Here the reference cell starts as the
 tanh sphere ``rho_tanh(R_out)`` around the particle, with ``R_out^3 = r_c^3 + r_eq^3`` (cell
 plus particle volume: the particle's excluded volume leaves the cell about its own volume), the
 volume constraint's V0 is the engulfing cell's (that of ``rho_tanh(r_c)``), and the full model
@@ -39,6 +46,7 @@ import numpy
 
 from phagompi import config
 from phagompi.setup.build import build
+from phagompi.setup.preflight import placed_bodies
 from phagompi.physics.geometry import particle_shape, unit
 from phagompi.setup.scene import SceneError
 from phagompi.physics.static_fields import tanh_sphere
@@ -65,16 +73,25 @@ def cache_dir():
 
 
 def reference_scene(scene, index):
-    """The reference scene of particle ``index``: that particle alone, at the cell's centre."""
+    """The reference scene of particle ``index``: that particle alone, with the cell centred on
+    it, at the run's place shifted by whole grid points to the box centre (so its step function
+    is the run's)."""
+    _, shapes = placed_bodies(scene)
     p = copy.deepcopy(scene["particles"][index])
     ref = copy.deepcopy(scene)
     ref["substrate"]["enabled"] = False
     n, dx = ref["grid"]["n"], ref["grid"]["dx"]
-    centre = [0.5 * ni * dx for ni in n]
-    ref["cell"]["center"] = centre
-    # the geometry stays, the placement goes: particle and cell at the centre of the box
+    box_centre = [0.5 * ni * dx for ni in n]
+    if index in shapes:
+        # the run's place shifted by whole grid points to the box centre: the same step function
+        centre = [float(c + dx * round((b - c) / dx)) for c, b in zip(shapes[index].center, box_centre)]
+        axis = list(shapes[index].axis) if hasattr(shapes[index], "axis") else p["axis"]
+    else:                                       # presented later: its place is not known yet
+        centre = box_centre
+        axis = p["axis"]
+    ref["cell"]["center"] = list(centre)
     p["center"] = list(centre)
-    p["axis"] = list(unit(p["axis"])) if p["axis"] is not None else [0.0, 0.0, 1.0]
+    p["axis"] = [float(a) + 0.0 for a in unit(axis)] if axis is not None else [0.0, 0.0, 1.0]
     p.update(appear_time=0.0, theta=0.0, phi=0.0, gap=0.0, contact="tip")
     ref["particles"] = [p]
     return ref
@@ -88,10 +105,24 @@ def cache_key(ref):
                                                       "reference_dt")},
         "particle": {k: p[k] for k in ("shape", "radius", "semi_axes", "length", "axis", "kappa",
                                        "beta", "D_psi")},
-        "version": 4,
+        # the step function depends on the centre relative to the grid points only
+        "grid_offset": grid_offset(p["center"], ref["grid"]["dx"]),
+        "version": 5,
     }
     text = json.dumps(parts, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20], parts
+
+
+def grid_offset(center, dx):
+    """The centre's offset from the nearest grid point, in grid spacings (in [-1/2, 1/2], to
+    1e-6): particles with equal offsets have the same step function up to a shift by whole
+    grid points."""
+    out = []
+    for c in center:
+        f = c / dx - round(c / dx)
+        f = round(f, 6)
+        out.append(0.0 if f == 0 else (0.5 if abs(f) == 0.5 else f))
+    return out
 
 
 def _load_cache(path):
