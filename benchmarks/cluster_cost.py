@@ -266,16 +266,19 @@ RUNS = [
 ]
 REFERENCE_T = 20.0     # s of model time of an A_full reference run (its minimum; measured at dx 0.4)
 
-#: Adaptive steps at dx 0.4, tol 1e-4, Fig. 2 scene (the lead's convergence run, 112x112x144,
-#: /tmp/work/conv/dx0.4: 670 accepted steps and 41 rejected in 50 s, 1422 right-hand sides;
-#: steps 570 -> 670 and 27 -> 41 rejected between t = 40 and 50 s).
+#: Adaptive steps of the Fig. 2 scene at tol 1e-4 (measured by the lead, 2 ranks): at dx 0.4
+#: (112x112x144, /tmp/work/conv/dx0.4) 670 accepted and 41 rejected steps in the first 50 s
+#: (1422 right-hand sides), 100 accepted between t = 40 and 50 s (dt 0.096-0.101 s); at dx 0.8
+#: to 400 s (56x56x72, /tmp/work/r15/f2a4) dt stayed at 0.12-0.13 s from 50 s to 400 s, with
+#: 152 rejections against 2744 accepted steps (5.5 %).  Held: dx 0.4's late rate, 10 accepted
+#: steps per model second, with 5.5 % rejections, from 50 s on.
 ADAPTIVE = dict(first_t=50.0, first_accepted=670, first_rejected=41,
-                late_accepted_per_s=10.0, late_rejected_per_s=1.4)
+                late_accepted_per_s=10.0, late_rejected_per_s=0.55)
 
 
 def adaptive_trials(t_end, a=ADAPTIVE):
     """(accepted, rejected) steps of a run to ``t_end``: the measured first 50 s, then the
-    measured rate of its last 10 s (dt about 0.1 s, at the stability limit) held to t_end."""
+    late rate of :data:`ADAPTIVE` (dt about 0.1 s, at the stability limit) held to t_end."""
     if t_end <= a["first_t"]:
         f = t_end / a["first_t"]    # the early steps are the short ones: a lower bound here
         return a["first_accepted"] * f, a["first_rejected"] * f
