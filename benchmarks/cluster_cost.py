@@ -139,7 +139,8 @@ def max_bytes_per_step(shape, ranks, n_backward, n_forward, itemsize=COMPLEX128)
 
 # --------------------------------------------------------------------------- cluster model
 #: The network and node the projection assumes (stated in docs/cluster.md; nothing here is
-#: measured).  HDR InfiniBand: 200 Gb/s = 25 GB/s per direction per node link.
+#: measured except ``pack_GBps``, which :func:`report` replaces by this machine's measured rate).
+#: HDR InfiniBand: 200 Gb/s = 25 GB/s per direction per node link.
 CLUSTER = dict(
     name="HDR InfiniBand 200 Gb/s, one NIC per node, 64 ranks (cores) per node",
     ranks_per_node=64,
@@ -147,16 +148,18 @@ CLUSTER = dict(
     alltoall_efficiency=0.5,   # of the link, for an all-to-all through a fat tree under load
     latency_inter_us=1.5,      # MPI small-message latency between nodes
     latency_intra_us=0.5,      # MPI small-message latency inside a node (shared memory)
-    intra_GBps_per_rank=2.0,   # shared-memory copy bandwidth per rank with every core busy
+    pack_GBps=0.8,             # bytes sent per second per rank through Alltoallw's subarray
+                               # datatypes (pack, copy, unpack; the rank's own block copied too)
 )
-
-
-#: The same with half the bandwidths and twice the latencies (a busy machine, a poorer fabric).
-PESSIMISTIC = dict(CLUSTER, name="the nominal network at half the bandwidth, twice the latency",
-                   nic_GBps=CLUSTER["nic_GBps"] / 2, latency_inter_us=2 * CLUSTER["latency_inter_us"],
-                   latency_intra_us=2 * CLUSTER["latency_intra_us"],
-                   intra_GBps_per_rank=CLUSTER["intra_GBps_per_rank"] / 2)
 PROJECTION_RANKS = (1, 8, 16, 32, 64, 128, 256, 512)
+
+
+def pessimistic(net):
+    """``net`` at half its bandwidths and twice its latencies (a busy machine, a poorer fabric)."""
+    return dict(net, name="the nominal network at half the bandwidths, twice the latencies",
+                nic_GBps=net["nic_GBps"] / 2, pack_GBps=net["pack_GBps"] / 2,
+                latency_inter_us=2 * net["latency_inter_us"],
+                latency_intra_us=2 * net["latency_intra_us"])
 
 
 def pencil_limit(n):
@@ -200,9 +203,9 @@ def pencil_traffic(shape, ranks, ranks_per_node, itemsize=COMPLEX128):
 
 def latency_bandwidth_split(n, ranks, transforms, net=CLUSTER):
     """(latency part, bandwidth part), seconds, of the transposes of ``transforms`` transforms of
-    an n^3 grid on ``ranks`` ranks (:func:`pencil_traffic`): per transpose, (peers) x latency,
-    and the bytes to ranks on the same node at the per-rank copy bandwidth plus the node's bytes
-    to other nodes (every rank of the node sends as much) through the node's effective link."""
+    an n^3 grid on ``ranks`` ranks (:func:`pencil_traffic`): per transpose, (peers) x latency;
+    every byte sent through the datatype engine at ``pack_GBps``; and the node's bytes to other
+    nodes (every rank of the node sends as much) through the node's effective link."""
     if ranks == 1:
         return 0.0, 0.0
     R = min(net["ranks_per_node"], ranks)
@@ -210,13 +213,8 @@ def latency_bandwidth_split(n, ranks, transforms, net=CLUSTER):
     lat = bw = 0.0
     for _size, on, off, peers_on, peers_off in pencil_traffic((n,) * 3, ranks, R):
         lat += peers_on * net["latency_intra_us"] * 1e-6 + peers_off * net["latency_inter_us"] * 1e-6
-        bw += on / (net["intra_GBps_per_rank"] * 1e9) + R * off / link
+        bw += (on + off) / (net["pack_GBps"] * 1e9) + R * off / link
     return transforms * lat, transforms * bw
-
-
-def transform_comm_seconds(shape, ranks, net=CLUSTER, itemsize=COMPLEX128):
-    """Modelled seconds of the transposes of one transform of the cube ``shape``."""
-    return sum(latency_bandwidth_split(shape[0], ranks, 1, net))
 
 
 def reduction_seconds(ranks, net=CLUSTER):
@@ -227,12 +225,27 @@ def reduction_seconds(ranks, net=CLUSTER):
     return 2 * math.log2(ranks) * lat * 1e-6
 
 
-def projected_step(n, ranks, t1_seconds, transforms, reductions, net=CLUSTER):
-    """(compute, transposes, reductions) seconds of one step on ``ranks`` ranks: the one-rank
-    step ``t1_seconds`` divided by the ranks, ``transforms`` transforms' transposes, and
-    ``reductions`` small allreduces."""
-    shape = (n, n, n)
-    return (t1_seconds / ranks, transforms * transform_comm_seconds(shape, ranks, net),
+def local_compute(points, measured):
+    """Seconds of one step's local work on a rank holding ``points`` grid points: the measured
+    one-rank step times ``measured`` = [(points, seconds), ...] interpolated log-log; above the
+    largest, its last slope; below the smallest, the smallest's cost per point (which leaves
+    out the fixed per-step cost of small blocks: optimistic there).  This carries the measured per-point cost of each block size (it grows
+    with the size: caches, TLB) and the fixed per-step cost of small blocks."""
+    pts = sorted(measured)
+    if len(pts) == 1 or points < pts[0][0]:
+        return pts[0][1] * points / pts[0][0]     # below the smallest: its cost per point
+    k = next((i for i in range(1, len(pts) - 1) if points <= pts[i][0]), len(pts) - 1)
+    (x0, y0), (x1, y1) = pts[k - 1], pts[k]
+    slope = math.log(y1 / y0) / math.log(x1 / x0)
+    return y0 * (points / x0) ** slope
+
+
+def projected_step(n, ranks, measured, transforms, reductions, net=CLUSTER):
+    """(compute, transposes, reductions) seconds of one step of an n^3 grid on ``ranks``
+    ranks: :func:`local_compute` of the n^3 / P points of a rank, the transposes of
+    ``transforms`` transforms (:func:`latency_bandwidth_split`), ``reductions`` allreduces."""
+    return (local_compute(n ** 3 / ranks, measured),
+            sum(latency_bandwidth_split(n, ranks, transforms, net)),
             reductions * reduction_seconds(ranks, net))
 
 
@@ -247,23 +260,26 @@ GPU = dict(
 
 
 # --------------------------------------------------------------------------- the reproduction
-#: Every "Full resolution" command of docs/reproduction.md: (figure, runs, model seconds each,
-#: reference dt of its A_full run).  The built-in scenes' grids (all 256^3, dx 0.4).
-RUNS = [
-    ("1A small-sphere", 1, 400.0, 0.02),
-    ("1B large-sphere", 1, 400.0, 0.02),
-    ("1C spherocylinder", 1, 400.0, 0.02),
-    ("1D two-beads-90", 1, 10.0, 0.02),
-    ("1E substrate", 1, 200.0, 0.02),
-    ("2A/B sphere, 5 alphas", 5, 400.0, 0.02),
-    ("2C uptake-diagram (110 cases)", 110, 400.0, 0.01),
-    ("3A/B small-sphere r_p 5 + 4 spheroids, alpha 1", 1, 400.0, 0.02),
-    ("3A/B spheroids, alpha 1", 4, 200.0, 0.02),
-    ("3C small-sphere r_p 5 + 4 spheroids, alpha 4", 1, 400.0, 0.02),
-    ("3C spheroids, alpha 4", 4, 200.0, 0.02),
-    ("4 small-sphere r_p 4 (single)", 1, 400.0, 0.02),
-    ("4 two-beads-45/90/180", 3, 200.0, 0.02),
-]
+#: Every "Full resolution" command of docs/reproduction.md, at the built-in scenes' grids (all
+#: 256^3, dx 0.4): figure and scene | runs | model seconds each | reference dt of its A_full run
+#: (the scene's t_end unless the command sets one; the sweep sets reference_dt 0.01).
+RUNS_TABLE = """
+1A small-sphere                                   |   1 | 400 | 0.02
+1B large-sphere                                   |   1 | 400 | 0.02
+1C spherocylinder (--set time.t_end=400)          |   1 | 400 | 0.02
+1D two-beads-90 (--set time.t_end=10)             |   1 |  10 | 0.02
+1E substrate                                      |   1 | 200 | 0.02
+2A/B sphere, alpha 0.5 1 2 4 8                    |   5 | 400 | 0.02
+2C uptake-diagram, 11 alphas x 10 radii           | 110 | 400 | 0.01
+3A/B small-sphere r_p 5, alpha 1                  |   1 | 400 | 0.02
+3A/B four spheroids, alpha 1                      |   4 | 200 | 0.02
+3C small-sphere r_p 5, alpha 4                    |   1 | 400 | 0.02
+3C four spheroids, alpha 4                        |   4 | 200 | 0.02
+4 small-sphere r_p 4 (one bead)                   |   1 | 400 | 0.02
+4 two-beads-45, -90, -180                         |   3 | 200 | 0.02
+"""
+RUNS = [(name.strip(), int(count), float(t), float(dt)) for name, count, t, dt in
+        (line.split("|") for line in RUNS_TABLE.strip().splitlines())]
 REFERENCE_T = 20.0     # s of model time of an A_full reference run (its minimum; measured at dx 0.4)
 
 #: Adaptive steps of the Fig. 2 scene at tol 1e-4 (measured by the lead, 2 ranks): at dx 0.4
@@ -523,51 +539,49 @@ def _row(rows, n, ranks, scheme):
     return None
 
 
-def fit_exponent(points):
-    """Least-squares slope of log t against log (points per grid) over (points, t) pairs."""
-    xs = [math.log(p) for p, _ in points]
-    ys = [math.log(t) for _, t in points]
-    mx, my = statistics.fmean(xs), statistics.fmean(ys)
-    return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
-
-
 def _ms(x):
     return f"{1e3 * x:.1f}"
 
 
+def _measured_curve(steps, scheme):
+    """[(points, seconds)] of the one-rank rows of ``scheme``."""
+    return [(r["n"] ** 3, r["median_s"]) for r in steps if r["ranks"] == 1 and r["scheme"] == scheme]
+
+
+def pack_rate(steps):
+    """Median bytes per second through Alltoallw of the 2-rank rows (bytes each rank sends to
+    the other over the wall time in the transposes, the largest rank's of each)."""
+    rates = [r["bytes_sent_max"] / r["transposes_s"] for r in steps
+             if r["ranks"] == 2 and r["transposes_s"] > 0]
+    return statistics.median(rates) if rates else None, rates
+
+
 def report(directory, out=print):
-    """The tables of docs/cluster.md from the JSON files in ``directory``."""
-    steps = _load(directory, "steps-*.json")
-    nets = _load(directory, "net-*.json")
+    """The tables of docs/cluster.md from the JSON files under ``directory``."""
+    steps = _load(directory, "**/steps-*.json")
+    nets = _load(directory, "**/net-*.json")
     p = out
     sizes_1 = sorted({r["n"] for r in steps if r["ranks"] == 1})
 
     p("## 1. One step on one rank (measured)\n")
-    p("| n^3 | scheme | ms/step (median) | min | transforms (bwd+fwd) | peak RSS MB (the process) |")
-    p("| --- | --- | --- | --- | --- | --- |")
+    p("| n^3 | paper ms | etdrk2 ms (fixed dt) | adaptive ms (new dt each step) | adaptive / etdrk2 | "
+      "adaptive us per point | peak RSS MB |")
+    p("| --- | --- | --- | --- | --- | --- | --- |")
     for n in sizes_1:
-        for s in ("paper", "etdrk2", "adaptive"):
-            r = _row(steps, n, 1, s)
-            if r:
-                p(f"| {n} | {s} | {_ms(r['median_s'])} | {_ms(r['min_s'])} | "
-                  f"{r['backward']}+{r['forward']} | {r['rss_mb']:.0f} |")
-    exps = {}
-    for s in ("paper", "etdrk2", "adaptive"):
-        pts = [(n ** 3, _row(steps, n, 1, s)["median_s"]) for n in sizes_1 if _row(steps, n, 1, s)]
-        if len(pts) >= 2:
-            exps[s] = fit_exponent(pts)
-            ratios = "; ".join(f"{b}^3/{a}^3: {_row(steps, b, 1, s)['median_s'] / _row(steps, a, 1, s)['median_s']:.2f}x"
-                               for a, b in zip(sizes_1, sizes_1[1:]))
-            p(f"\n{s}: t ~ (grid points)^{exps[s]:.3f} (fit over {', '.join(map(str, sizes_1))}^3); {ratios} (8x points each)")
-    for n in sizes_1:
-        a, e, q = (_row(steps, n, 1, s) for s in ("adaptive", "etdrk2", "paper"))
-        if a and e and q:
-            p(f"at {n}^3: adaptive / etdrk2 (fixed dt) = {a['median_s'] / e['median_s']:.2f}, "
-              f"adaptive / paper = {a['median_s'] / q['median_s']:.2f}")
+        q, e, a = (_row(steps, n, 1, s) for s in ("paper", "etdrk2", "adaptive"))
+        if q and e and a:
+            p(f"| {n} | {_ms(q['median_s'])} | {_ms(e['median_s'])} | {_ms(a['median_s'])} | "
+              f"{a['median_s'] / e['median_s']:.2f} | {1e6 * a['median_s'] / n ** 3:.3f} | {a['rss_mb']:.0f} |")
+    r = _row(steps, sizes_1[-1], 1, "adaptive") if sizes_1 else None
+    if r:
+        p(f"\ntransforms per step (counted): paper {_row(steps, sizes_1[-1], 1, 'paper')['backward']}+"
+          f"{_row(steps, sizes_1[-1], 1, 'paper')['forward']}, etdrk2 and adaptive {r['backward']}+{r['forward']} "
+          f"(backward+forward)")
 
-    p("\n## 2. Bytes each rank sends in the transposes per step (formula vs counted)\n")
-    p("| n^3 | ranks | grid | scheme | transposes/step | counted MB (max rank) | formula MB (max rank) | even-split MB | messages/step |")
-    p("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    p("\n## 2. Bytes each rank sends in the transposes per step (counted vs formula)\n")
+    p("| n^3 | ranks | p0 x p1 | scheme | transposes/step | counted MB (largest rank) | formula MB (largest rank) | "
+      "even-split MB | peers per rank per step | small reductions/step |")
+    p("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     multi = sorted((r for r in steps if r["ranks"] > 1), key=lambda r: (r["ranks"], r["n"], r["scheme"]))
     for r in multi:
         shape = (r["n"],) * 3
@@ -575,132 +589,160 @@ def report(directory, out=print):
         pg = process_grid(r["ranks"])
         even = even_split_bytes(shape, pg) * (r["backward"] + r["forward"])
         p(f"| {r['n']} | {r['ranks']} | {pg[0]}x{pg[1]} | {r['scheme']} | {r['transposes']} | "
-          f"{r['bytes_sent_max'] / 1e6:.3f} | {f / 1e6:.3f} | {even / 1e6:.3f} | {r['messages']} |")
+          f"{r['bytes_sent_max'] / 1e6:.3f} | {f / 1e6:.3f} | {even / 1e6:.3f} | {r['messages']} | {r['reductions']} |")
     reductions = {r["scheme"]: r["reductions"] for r in multi}
 
-    fit = next((x for x in nets if x["kind"] == "fit"), None)
-    p("\n## 5. This machine's shared-memory network, and the check of the model on 2 and 4 ranks\n")
+    p("\n## 5. This machine's MPI, and the check of the model on 2 and 4 ranks\n")
+    for path in sorted(Path(directory).glob("**/net-*.json")):
+        rows = json.loads(path.read_text())
+        fit_p = next(x for x in rows if x["kind"] == "fit")
+        p(f"{fit_p['ranks']} ranks: ping-pong (ranks 0 and 1) " + ", ".join(
+            f"{x['bytes']} B {1e6 * x['seconds']:.2f} us" for x in rows if x["kind"] == "pingpong"))
+        p(f"{fit_p['ranks']} ranks: Alltoall " + ", ".join(
+            f"{x['bytes_per_peer']} B per peer {1e6 * x['seconds']:.2f} us" for x in rows if x["kind"] == "alltoall"))
+    fit = next((x for x in nets if x["kind"] == "fit" and x["ranks"] == 2), None)
+    rate, rates = pack_rate(steps)
+    small = min((r["n"] for r in multi), default=None)
+    rate_small, _ = pack_rate([r for r in steps if r["n"] == small])
     if fit:
-        p(f"ping-pong, ranks 0 and 1: latency (8 B) {1e6 * fit['latency_s']:.2f} us, bandwidth "
+        p(f"\n2 ranks, ping-pong: latency (8 B) {1e6 * fit['latency_s']:.2f} us, bandwidth "
           f"{fit['bandwidth_Bps'] / 1e9:.2f} GB/s (straight line through 8 B - 8 MiB)")
-        for x in nets:
-            if x["kind"] == "pingpong":
-                p(f"  ping-pong {x['bytes']:>8d} B: {1e6 * x['seconds']:9.2f} us")
-            elif x["kind"] == "alltoall":
-                p(f"  Alltoall {x['ranks']} ranks, {x['bytes_per_peer']:>8d} B per peer: {1e6 * x['seconds']:9.2f} us")
-        p("\n| n^3 | ranks | scheme | measured ms/step | of it in Alltoallw | outside Alltoallw | "
-          "1-rank step / 2 cores | Alltoallw model | model total | measured / model |")
+    if rate:
+        p(f"2 ranks, Alltoallw of the transposes: {rate / 1e9:.2f} GB/s sent per rank (median of "
+          f"{', '.join(f'{x / 1e9:.2f}' for x in rates)}); from the {small}^3 rows alone "
+          f"{rate_small / 1e9:.2f} GB/s (the check below uses this one)")
+    if fit and rate_small:
+        p("\n| n^3 | ranks | scheme | measured ms/step | in Alltoallw | outside | 1-rank step / min(P, 2) | "
+          f"transposes: ping-pong model | transposes: {small}^3-rate model | measured / (1-rank / min(P, 2) + rate model) |")
         p("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         for r in sorted(multi, key=lambda r: (r["n"], r["ranks"], r["scheme"])):
             one = _row(steps, r["n"], 1, r["scheme"])
             if not one:
                 continue
             compute = one["median_s"] / min(r["ranks"], 2)
-            # each rank's messages and bytes through the measured ping-pong line
-            model_t = r["messages"] * fit["latency_s"] + r["bytes_sent_max"] / fit["bandwidth_Bps"]
-            total = compute + model_t
+            wire = r["messages"] * fit["latency_s"] + r["bytes_sent_max"] / fit["bandwidth_Bps"]
+            packed = r["messages"] * fit["latency_s"] + r["bytes_sent_max"] / rate_small
             p(f"| {r['n']} | {r['ranks']} | {r['scheme']} | {_ms(r['median_s'])} | {_ms(r['transposes_s'])} | "
-              f"{_ms(r['median_s'] - r['transposes_s'])} | {_ms(compute)} | {_ms(model_t)} | {_ms(total)} | "
-              f"{r['median_s'] / total:.2f} |")
+              f"{_ms(r['median_s'] - r['transposes_s'])} | {_ms(compute)} | {_ms(wire)} | {_ms(packed)} | "
+              f"{r['median_s'] / (compute + packed):.2f} |")
 
-    base = max(sizes_1) if sizes_1 else None
-    if base is None:
+    if not sizes_1:
         return
-    p("\n## 3. Strong-scaling projection (a projection: the model of the docstrings, not a measurement)\n")
-    p(f"nominal network: {CLUSTER}")
-    p(f"pessimistic network: {PESSIMISTIC}")
+    net = dict(CLUSTER, pack_GBps=(rate / 1e9 if rate else CLUSTER["pack_GBps"]))
+    worse = pessimistic(net)
+    p("\n## 3. Strong-scaling projection (a projection from the stated model, not a measurement)\n")
+    p(f"nominal: {net}")
+    p(f"pessimistic: {worse}")
     proj = {}
     for s in ("adaptive", "paper", "etdrk2"):
-        r1 = _row(steps, base, 1, s)
-        if not r1:
+        curve = _measured_curve(steps, s)
+        if not curve:
             continue
+        r1 = _row(steps, sizes_1[-1], 1, s)
         transforms = r1["backward"] + r1["forward"]
         red = reductions.get(s, r1["reductions"])
-        if s != "etdrk2":
-            p(f"\n{s}: one-rank step at {base}^3 {_ms(r1['median_s'])} ms (measured); 512^3 from it "
-              f"with the exponent {exps.get(s, 1.0):.3f}; {transforms} transforms and {red} small "
-              f"reductions per step\n")
-            p("| n^3 | ranks | p0 x p1 | nodes | compute ms | transposes ms | ms/step | efficiency | "
-              "pessimistic: ms/step | efficiency | MB sent/rank/step |")
-            p("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        show = s != "etdrk2"
+        if show:
+            p(f"\n{s}: local compute from the one-rank steps at {', '.join(str(round(x ** (1 / 3))) for x, _ in sorted(curve))}^3 "
+              f"(log-log interpolation at the rank's N^3/P points); {transforms} transforms and {red} small "
+              "reductions per step\n")
+            p("| n^3 | ranks | p0 x p1 | nodes | points/rank | compute ms | transposes + reductions ms | "
+              "ms/step | communication share | efficiency | pessimistic ms/step | efficiency | MB sent/rank/step |")
+            p("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         for n in (256, 512):
-            t1 = r1["median_s"] * (n ** 3 / base ** 3) ** exps.get(s, 1.0)
             for P in PROJECTION_RANKS:
-                c, x, rd = projected_step(n, P, t1, transforms, red, CLUSTER)
-                cp, xp, rdp = projected_step(n, P, t1, transforms, red, PESSIMISTIC)
-                tot, totp = c + x + rd, cp + xp + rdp
-                proj[(s, n, P)] = (tot, totp)
-                if s == "etdrk2":
+                if n == 512 and P == 1:
+                    continue              # 512^3 on one rank: about 70 GB, not a case to run
+                c, x, rd = projected_step(n, P, curve, transforms, red, net)
+                cp, xp, rdp = projected_step(n, P, curve, transforms, red, worse)
+                proj[(s, n, P)] = (c + x + rd, cp + xp + rdp)
+        if not show:
+            continue
+        for n in (256, 512):
+            P0 = 1 if n == 256 else 8
+            for P in PROJECTION_RANKS:
+                if (s, n, P) not in proj:
                     continue
+                c, x, rd = projected_step(n, P, curve, transforms, red, net)
+                tot, totp = proj[(s, n, P)]
+                eff = P0 * proj[(s, n, P0)][0] / (P * tot)
+                effp = P0 * proj[(s, n, P0)][1] / (P * totp)
                 pg = process_grid(P)
                 mb = max_bytes_per_step((n,) * 3, P, r1["backward"], r1["forward"]) / 1e6
-                nodes = math.ceil(P / CLUSTER["ranks_per_node"])
-                p(f"| {n} | {P} | {pg[0]}x{pg[1]} | {nodes} | {_ms(c)} | {_ms(x + rd)} | {_ms(tot)} | "
-                  f"{t1 / (P * tot):.0%} | {_ms(totp)} | {t1 / (P * totp):.0%} | {mb:.1f} |")
-        if s != "etdrk2":
-            for n in (256, 512):
-                lat, bw = latency_bandwidth_split(n, 4096, transforms)
-                cross = next((P for P in (2 ** k for k in range(3, 21))
-                              if latency_bandwidth_split(n, P, transforms)[0]
-                              > latency_bandwidth_split(n, P, transforms)[1]), None)
-                p(f"{n}^3: the latency part of the transposes passes their bandwidth part from "
-                  f"{cross} ranks on (nominal network); the pencil allows up to "
-                  f"{pencil_limit(n)} ranks")
+                p(f"| {n} | {P} | {pg[0]}x{pg[1]} | {math.ceil(P / net['ranks_per_node'])} | {n ** 3 // P:,} | "
+                  f"{_ms(c)} | {_ms(x + rd)} | {_ms(tot)} | {(x + rd) / tot:.0%} | {eff:.0%} | {_ms(totp)} | "
+                  f"{effp:.0%} | {mb:.1f} |")
+        for n in (256, 512):
+            cross = next((P for P in (2 ** k for k in range(3, 22))
+                          if latency_bandwidth_split(n, P, transforms, net)[0]
+                          > latency_bandwidth_split(n, P, transforms, net)[1]), None)
+            p(f"\n{n}^3: the latency part of the transposes passes their bandwidth part from {cross} "
+              f"ranks on (nominal); the pencil takes at most {pencil_limit(n):,} ranks")
 
-    p("\n## 4. The whole reproduction (an estimate)\n")
-    ra, re = _row(steps, 256, 1, "adaptive"), _row(steps, 256, 1, "etdrk2")
-    if not (ra and re):
+    p("\n## 4. The whole reproduction (an estimate from the measured steps and the models)\n")
+    if ("adaptive", 256, 1) not in proj or ("etdrk2", 256, 1) not in proj:
         p("(needs the 256^3 one-rank rows)")
         return
     p("| runs (docs/reproduction.md, full resolution) | count | model s each | accepted steps each | "
-      "rejected each | A_full reference steps each (ETDRK2) |")
+      "rejected each | A_full reference: ETDRK2 steps each |")
     p("| --- | --- | --- | --- | --- | --- |")
     total_trials = total_ref = 0.0
     for name, count, t_end, ref_dt in RUNS:
         acc, rej = adaptive_trials(t_end)
-        ref = REFERENCE_T / ref_dt
         total_trials += count * (acc + rej)
-        total_ref += count * ref
-        p(f"| {name} | {count} | {t_end:g} | {acc:.0f} | {rej:.0f} | {ref:.0f} |")
+        total_ref += count * REFERENCE_T / ref_dt
+        p(f"| {name} | {count} | {t_end:g} | {acc:.0f} | {rej:.0f} | {REFERENCE_T / ref_dt:.0f} |")
     runs = sum(c for _, c, _, _ in RUNS)
-    p(f"\ntotal: {runs} runs, {total_trials:.4g} adaptive trial steps (accepted + rejected), "
-      f"{total_ref:.4g} reference steps")
-    one_core = total_trials * ra["median_s"] + total_ref * re["median_s"]
-    p(f"one core of this machine (measured step times at 256^3: adaptive {ra['median_s']:.2f} s, "
-      f"etdrk2 {re['median_s']:.2f} s): {one_core / 3600:.0f} core-hours ({one_core / 86400 / 365:.1f} years on one core)")
-    long_acc, long_rej = adaptive_trials(400.0)
-    p("\n| ranks per run | nodes per run | one 400 s run: wall h (nominal / pessimistic) | "
-      "all runs: core-hours (nominal / pessimistic) | all runs side by side: cores | wall h |")
+    p(f"\ntotal: {runs} runs, {total_trials:,.0f} adaptive trial steps (accepted + rejected), "
+      f"{total_ref:,.0f} reference steps")
+
+    def wall(P, k):
+        """(one 400 s run, all runs one after the other) seconds on P ranks per run."""
+        ta, tr = proj[("adaptive", 256, P)][k], proj[("etdrk2", 256, P)][k]
+        one = sum(adaptive_trials(400.0)) * ta + REFERENCE_T / 0.02 * tr
+        return one, total_trials * ta + total_ref * tr
+
+    one1, all1 = wall(1, 0)
+    p(f"one rank (this machine's core, measured 256^3 steps): one 400 s run {one1 / 86400:.1f} days; "
+      f"all runs {all1 / 3600:,.0f} core-hours")
+    p("\n| ranks per run | nodes per run | one 400 s run, wall h | all runs, core-hours | "
+      "all runs side by side: cores | wall h |")
     p("| --- | --- | --- | --- | --- | --- |")
     for P in (16, 64, 128, 256):
-        if ("adaptive", 256, P) not in proj:
-            continue
-        rows = []
-        for k in (0, 1):
-            ta, tr = proj[("adaptive", 256, P)][k], proj[("etdrk2", 256, P)][k]
-            one = (long_acc + long_rej) * ta + REFERENCE_T / 0.02 * tr
-            allr = total_trials * ta + total_ref * tr
-            longest = max(sum(adaptive_trials(t)) * ta + REFERENCE_T / d * tr for _, _, t, d in RUNS)
-            rows.append((one, allr * P, longest))
-        p(f"| {P} | {math.ceil(P / CLUSTER['ranks_per_node'])} | {rows[0][0] / 3600:.1f} / {rows[1][0] / 3600:.1f} | "
-          f"{rows[0][1] / 3600:,.0f} / {rows[1][1] / 3600:,.0f} | {runs * P:,} | {rows[0][2] / 3600:.1f} / {rows[1][2] / 3600:.1f} |")
+        (o, a_), (op, ap) = wall(P, 0), wall(P, 1)
+        p(f"| {P} | {math.ceil(P / net['ranks_per_node'])} | {o / 3600:.2f} ({op / 3600:.2f}) | "
+          f"{a_ * P / 3600:,.0f} ({ap * P / 3600:,.0f}) | {runs * P:,} | {o / 3600:.2f} ({op / 3600:.2f}) |")
+    p("(in brackets: the pessimistic network)")
+    for cores in (1024, 4096):
+        for P in (64, 128):
+            p(f"on an allocation of {cores} cores, {P} ranks per run ({cores // P} runs at a time): "
+              f"the whole set in about {wall(P, 0)[1] * P / cores / 3600:.1f} h "
+              f"({wall(P, 1)[1] * P / cores / 3600:.1f} h pessimistic)")
 
     counts = count_elementwise(32)
-    ta, bytes_a = gpu_step_seconds(256, counts, 2)
-    tp, bytes_p = gpu_step_seconds(256, counts, 1)
-    lo, hi = dict(GPU, efficiency=0.85), dict(GPU, efficiency=0.4)
-    p(f"\nGPU estimate, {GPU['name']} at {GPU['efficiency']:.0%} of its peak bandwidth: "
-      f"element-wise passes counted at 32^3 ({counts['step']:.0f} B/point per adaptive step, "
-      f"{counts['rhs']:.0f} per right-hand side, separate passes); an adaptive step at 256^3 "
-      f"moves about {bytes_a / 1e9:.1f} GB: {_ms(ta)} ms ({_ms(gpu_step_seconds(256, counts, 2, gpu=lo)[0])}"
-      f" - {_ms(gpu_step_seconds(256, counts, 2, gpu=hi)[0])} ms at 85 % - 40 %); a paper step "
-      f"{bytes_p / 1e9:.1f} GB, {_ms(tp)} ms")
-    gpu_total = total_trials * ta + total_ref * ta   # a reference step: 2 right-hand sides too
-    p(f"one 400 s run on one GPU: {((long_acc + long_rej) * ta + REFERENCE_T / 0.02 * ta) / 3600:.2f} h; "
-      f"the whole reproduction on one GPU, one run after the other: {gpu_total / 3600:.0f} h "
-      f"({gpu_total / 86400:.1f} days); at 85 % / 40 %: "
-      f"{gpu_total * gpu_step_seconds(256, counts, 2, gpu=lo)[0] / ta / 3600:.0f} / "
-      f"{gpu_total * gpu_step_seconds(256, counts, 2, gpu=hi)[0] / ta / 3600:.0f} h")
+    p(f"\nGPU: element-wise bytes counted at 32^3: {counts['step']:.0f} B/point per adaptive step "
+      f"(both right-hand sides and the integrator), {counts['rhs']:.0f} per right-hand side")
+    for eff in (GPU["efficiency"], 0.85, 0.4):
+        g = dict(GPU, efficiency=eff)
+        ta, ba = gpu_step_seconds(256, counts, 2, gpu=g)
+        tp, bp = gpu_step_seconds(256, counts, 1, gpu=g)
+        tot = (total_trials + total_ref) * ta      # a reference step: two right-hand sides too
+        one = (sum(adaptive_trials(400.0)) + REFERENCE_T / 0.02) * ta
+        p(f"{GPU['name']} at {eff:.0%} of peak: adaptive step {ba / 1e9:.1f} GB, {_ms(ta)} ms; "
+          f"paper step {bp / 1e9:.1f} GB, {_ms(tp)} ms; one 400 s run {one / 60:.1f} min; "
+          f"all runs {tot / 3600:.1f} h")
+    from phagompi.setup.preflight import estimate_memory
+    from phagompi.setup.scene import load_scene
+    for n in (256, 512):
+        gib = estimate_memory(load_scene(bench_scene(n), ["numerics.backend=cupy"]), 1) / 2 ** 30
+        p(f"GPU memory, preflight estimate, adaptive at {n}^3 float64: {gib:.1f} GiB")
+    # the paper's own numerics, for scale: scheme paper at dt 1e-3, 4e5 steps per 400 s run
+    q1 = proj[("paper", 256, 1)][0]
+    q64 = proj[("paper", 256, 64)][0]
+    tq, _ = gpu_step_seconds(256, counts, 1)
+    p(f"for scale, the paper's numerics (paper scheme, dt 1e-3 s): one 400 s run is 400,000 steps: "
+      f"{4e5 * q1 / 86400:.0f} days on one core here, {4e5 * q64 / 3600:.0f} h on 64 ranks (nominal), "
+      f"{4e5 * tq / 3600:.1f} h on the GPU estimate")
 
 
 #: Passes over memory outside ``backend.evaluate`` (not counted by instrumenting it), in units
