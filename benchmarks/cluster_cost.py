@@ -3,7 +3,7 @@
 
 Measurements (each writes one JSON file; run on a quiet machine):
 
-    PYTHONPATH=src python benchmarks/cluster_cost.py steps --n 64 128 256 --steps 10 6 3 --json D/steps-1.json
+    PYTHONPATH=src python benchmarks/cluster_cost.py steps --n 64 128 256 --steps 10 5 3 --json D/steps-1.json
     PYTHONPATH=src mpirun -n 2 python benchmarks/cluster_cost.py steps --n 64 128 --json D/steps-2.json
     PYTHONPATH=src mpirun -n 4 python benchmarks/cluster_cost.py steps --n 64 128 --json D/steps-4.json
     PYTHONPATH=src mpirun -n 2 python benchmarks/cluster_cost.py network --json D/net-2.json
@@ -353,11 +353,6 @@ class TransferMeter:
         return dict(calls=self.calls, bytes=self.bytes, messages=self.messages, seconds=self.seconds)
 
 
-def _count_transforms(grid, call):
-    from phagompi.commands.bench import count_transforms
-    return count_transforms(grid, call)
-
-
 def finite_check(grid, state):
     """What a run does after every step (callbacks.FiniteCheck): one pass per field, one
     reduction."""
@@ -371,6 +366,7 @@ def finite_check(grid, state):
 def time_scheme(problem, scheme, steps, comm):
     """Per-step wall seconds (max over ranks) of ``steps`` steps of ``scheme`` after one
     warm-up step, and the counts of one step (transforms, reductions, transposes)."""
+    from phagompi.commands.bench import count_transforms
     from phagompi.core import comm as _comm
     from phagompi.core.timesteppers import make_integrator
 
@@ -391,7 +387,7 @@ def time_scheme(problem, scheme, steps, comm):
         finite_check(grid, state)
 
     before = (meter.snapshot(), counting.allreduces)
-    nb, nf, _ = _count_transforms(grid, lambda: one(0))
+    nb, nf, _ = count_transforms(grid, lambda: one(0))
     after = (meter.snapshot(), counting.allreduces)
     counts = dict(backward=nb, forward=nf, reductions=after[1] - before[1],
                   transposes=after[0]["calls"] - before[0]["calls"],
