@@ -4,10 +4,14 @@
 Measurements (each writes one JSON file; run on a quiet machine):
 
     PYTHONPATH=src python benchmarks/cluster_cost.py steps --n 64 128 256 --steps 10 5 3 --json D/steps-1.json
+    PYTHONPATH=src python benchmarks/cluster_cost.py steps --n 32 48 96 --steps 20 20 10 --json D/b/steps-1.json
     PYTHONPATH=src mpirun -n 2 python benchmarks/cluster_cost.py steps --n 64 128 --json D/steps-2.json
+    PYTHONPATH=src mpirun -n 2 python benchmarks/cluster_cost.py steps --n 256 --steps 2 --json D/b/steps-2.json
     PYTHONPATH=src mpirun -n 4 python benchmarks/cluster_cost.py steps --n 64 128 --json D/steps-4.json
     PYTHONPATH=src mpirun -n 2 python benchmarks/cluster_cost.py network --json D/net-2.json
     PYTHONPATH=src python benchmarks/cluster_cost.py report D      # the tables of docs/cluster.md
+
+(``report`` reads every ``steps-*.json`` and ``net-*.json`` under D, subdirectories included.)
 
 ``steps`` times, per size, trial steps of the benchmark scene (``phagompi bench step``'s: the
 built-in sphere scene, box 102.4 um, one r_p 10 bead with actin, the implicit volume
@@ -139,7 +143,8 @@ def max_bytes_per_step(shape, ranks, n_backward, n_forward, itemsize=COMPLEX128)
 
 # --------------------------------------------------------------------------- cluster model
 #: The network and node the projection assumes (stated in docs/cluster.md; nothing here is
-#: measured except ``pack_GBps``, which :func:`report` replaces by this machine's measured rate).
+#: measured except the Alltoallw rate, which :func:`report` replaces by this machine's measured
+#: rates, ``pack_curve``, by the size of the rank's complex array).
 #: HDR InfiniBand: 200 Gb/s = 25 GB/s per direction per node link.
 CLUSTER = dict(
     name="HDR InfiniBand 200 Gb/s, one NIC per node, 64 ranks (cores) per node",
@@ -150,6 +155,7 @@ CLUSTER = dict(
     latency_intra_us=0.5,      # MPI small-message latency inside a node (shared memory)
     pack_GBps=0.8,             # bytes sent per second per rank through Alltoallw's subarray
                                # datatypes (pack, copy, unpack; the rank's own block copied too)
+    pack_curve=None,           # [(bytes of the rank's complex array, GB/s)]: replaces pack_GBps
 )
 PROJECTION_RANKS = (1, 8, 16, 32, 64, 128, 256, 512)
 
@@ -158,6 +164,7 @@ def pessimistic(net):
     """``net`` at half its bandwidths and twice its latencies (a busy machine, a poorer fabric)."""
     return dict(net, name="the nominal network at half the bandwidths, twice the latencies",
                 nic_GBps=net["nic_GBps"] / 2, pack_GBps=net["pack_GBps"] / 2,
+                pack_curve=[(b, r / 2) for b, r in net["pack_curve"] or []] or None,
                 latency_inter_us=2 * net["latency_inter_us"],
                 latency_intra_us=2 * net["latency_intra_us"])
 
@@ -204,17 +211,32 @@ def pencil_traffic(shape, ranks, ranks_per_node, itemsize=COMPLEX128):
 def latency_bandwidth_split(n, ranks, transforms, net=CLUSTER):
     """(latency part, bandwidth part), seconds, of the transposes of ``transforms`` transforms of
     an n^3 grid on ``ranks`` ranks (:func:`pencil_traffic`): per transpose, (peers) x latency;
-    every byte sent through the datatype engine at ``pack_GBps``; and the node's bytes to other
+    every byte sent through the datatype engine at :func:`pack_GBps`; and the node's bytes to other
     nodes (every rank of the node sends as much) through the node's effective link."""
     if ranks == 1:
         return 0.0, 0.0
     R = min(net["ranks_per_node"], ranks)
     link = net["nic_GBps"] * 1e9 * net["alltoall_efficiency"]
+    local = COMPLEX128 * n * n * (n // 2 + 1) / ranks
     lat = bw = 0.0
     for _size, on, off, peers_on, peers_off in pencil_traffic((n,) * 3, ranks, R):
         lat += peers_on * net["latency_intra_us"] * 1e-6 + peers_off * net["latency_inter_us"] * 1e-6
-        bw += (on + off) / (net["pack_GBps"] * 1e9) + R * off / link
+        bw += (on + off) / (pack_GBps(local, net) * 1e9) + R * off / link
     return transforms * lat, transforms * bw
+
+
+def pack_GBps(local_bytes, net):
+    """The Alltoallw rate of a rank whose complex array has ``local_bytes``: ``pack_curve``
+    interpolated log-log in the array size (constant beyond its ends), else ``pack_GBps``."""
+    curve = sorted(net.get("pack_curve") or [])
+    if not curve:
+        return net["pack_GBps"]
+    if local_bytes <= curve[0][0]:
+        return curve[0][1]
+    for (b0, r0), (b1, r1) in zip(curve, curve[1:]):
+        if local_bytes <= b1:
+            return r0 * (r1 / r0) ** (math.log(local_bytes / b0) / math.log(b1 / b0))
+    return curve[-1][1]
 
 
 def reduction_seconds(ranks, net=CLUSTER):
@@ -540,8 +562,22 @@ def _ms(x):
 
 
 def _measured_curve(steps, scheme):
-    """[(points, seconds)] of the one-rank rows of ``scheme``."""
-    return [(r["n"] ** 3, r["median_s"]) for r in steps if r["ranks"] == 1 and r["scheme"] == scheme]
+    """[(points, seconds)] of the one-rank rows of ``scheme`` at power-of-two n (the lengths of
+    the projected grids' transforms; FFTW is slower per point at 48 and 96, measured)."""
+    return [(r["n"] ** 3, r["median_s"]) for r in steps if r["ranks"] == 1 and r["scheme"] == scheme
+            and r["n"] & (r["n"] - 1) == 0]
+
+
+def pack_curve(steps):
+    """[(bytes of a rank's complex array, GB/s)]: per size of the 2-rank rows, the median over
+    the schemes of the rate through Alltoallw (bytes sent over the time in the calls)."""
+    out = []
+    for n in sorted({r["n"] for r in steps if r["ranks"] == 2}):
+        rates = [r["bytes_sent_max"] / r["transposes_s"] for r in steps
+                 if r["ranks"] == 2 and r["n"] == n and r["transposes_s"] > 0]
+        if rates:
+            out.append((COMPLEX128 * n * n * (n // 2 + 1) / 2, statistics.median(rates) / 1e9))
+    return out
 
 
 def pack_rate(steps):
@@ -561,7 +597,7 @@ def report(directory, out=print):
 
     p("## 1. One step on one rank (measured)\n")
     p("| n^3 | paper ms | etdrk2 ms (fixed dt) | adaptive ms (new dt each step) | adaptive / etdrk2 | "
-      "adaptive us per point | peak RSS MB |")
+      "adaptive us per point | peak RSS MiB |")
     p("| --- | --- | --- | --- | --- | --- | --- |")
     for n in sizes_1:
         q, e, a = (_row(steps, n, 1, s) for s in ("paper", "etdrk2", "adaptive"))
@@ -624,7 +660,9 @@ def report(directory, out=print):
 
     if not sizes_1:
         return
-    net = dict(CLUSTER, pack_GBps=(rate / 1e9 if rate else CLUSTER["pack_GBps"]))
+    net = dict(CLUSTER, pack_curve=pack_curve(steps) or None)
+    p("\nAlltoallw rate by the size of the rank's complex array (2 ranks, median over the schemes): "
+      + ", ".join(f"{b / 1e6:.1f} MB {r:.2f} GB/s" for b, r in net["pack_curve"] or []))
     worse = pessimistic(net)
     p("\n## 3. Strong-scaling projection (a projection from the stated model, not a measurement)\n")
     p(f"nominal: {net}")
