@@ -375,22 +375,13 @@ class TransferMeter:
         return dict(calls=self.calls, bytes=self.bytes, messages=self.messages, seconds=self.seconds)
 
 
-def finite_check(grid, state):
-    """What a run does after every step (callbacks.FiniteCheck): one pass per field, one
-    reduction."""
-    xp, local = grid.xp, 0
-    for k, s in enumerate(state):
-        if not bool(xp.all(xp.isfinite(s))):
-            local |= 1 << k
-    return grid.comm.allreduce(local)
-
-
 def time_scheme(problem, scheme, steps, comm):
     """Per-step wall seconds (max over ranks) of ``steps`` steps of ``scheme`` after one
     warm-up step, and the counts of one step (transforms, reductions, transposes)."""
     from phagompi.commands.bench import count_transforms
     from phagompi.core import comm as _comm
     from phagompi.core.timesteppers import make_integrator
+    from phagompi.simulation.callbacks import nonfinite_fields
 
     grid, model = problem.grid, problem.model
     dt0 = {"paper": 1e-3, "etdrk2": 0.02, "adaptive": 0.01}[scheme]
@@ -406,7 +397,7 @@ def time_scheme(problem, scheme, steps, comm):
         res = integ.step(state, t, model.nonlinear, dt=dt)
         state = res.state
         t += integ.dt
-        finite_check(grid, state)
+        nonfinite_fields(grid, state)          # what a run does after every step
 
     before = (meter.snapshot(), counting.allreduces)
     nb, nf, _ = count_transforms(grid, lambda: one(0))

@@ -115,19 +115,25 @@ class ObservablesOutput:
             w.close()
 
 
+def nonfinite_fields(grid, state):
+    """One reduction: a bit per field of ``state`` that is not finite on some rank (0: all
+    finite)."""
+    xp = grid.xp
+    local = 0
+    for k, s in enumerate(state):
+        if not bool(xp.all(xp.isfinite(s))):
+            local |= 1 << k
+    return grid.comm.allreduce(local, op=MPI.BOR)
+
+
 class FiniteCheck:
-    """Action: one reduction, a bit per field that is not finite on some rank."""
+    """Action: :func:`nonfinite_fields` after a step; stops the run naming the first bad field."""
 
     def __init__(self, names):
         self.names = list(names)
 
     def __call__(self, sim):
-        xp = sim.grid.xp
-        local = 0
-        for k, s in enumerate(sim.problem.state):
-            if not bool(xp.all(xp.isfinite(s))):
-                local |= 1 << k
-        bad = sim.grid.comm.allreduce(local, op=MPI.BOR)
+        bad = nonfinite_fields(sim.grid, sim.problem.state)
         if bad:
             raise sim.unstable(self.names[(bad & -bad).bit_length() - 1], "non-finite values")
 

@@ -2,13 +2,13 @@
 
 The paper normalises A(t) by the overlap ``Int Phi rho`` of a reference simulation with the
 particle at the centre of the cell, same parameters.  The particle keeps the place it has in
-the run, up to a shift by whole grid points to the box centre, and the cell is centred on
-it: Phi starts as a pixel-wise step function, whose volume
-depends on where the particle sits relative to the grid points (r_p 5: -1.43 % at the run's
-place and -0.16 % at the box centre at dx 0.8, +1.29 % apart at dx 0.533, measured), so a
-reference at another place normalised the run by another particle (A off by up to 1e-2, not
-monotone in dx); so placed, both see the same step function.  A particle presented later (``appear_time > 0``, place unknown before the
-run) is put at the box centre.  Here the reference cell starts as the
+the run, up to a shift by whole grid points to the box centre, and the cell is centred on it:
+Phi starts as a pixel-wise step function, whose volume depends on where the particle sits
+relative to the grid points (r_p 5: -1.43 % at the run's place and -0.16 % at the box centre
+at dx 0.8, measured), so a reference at another place normalised the run by another particle
+(A off by up to 1e-2, not monotone in dx); so placed, both see the same step function.  A
+particle presented later (``appear_time > 0``, place unknown before the run) is put at the
+box centre.  Here the reference cell starts as the
 tanh sphere ``rho_tanh(R_out)`` around the particle, with ``R_out^3 = r_c^3 + r_eq^3`` (cell
 plus particle volume: the particle's excluded volume leaves the cell about its own volume), the
 volume constraint's V0 is the engulfing cell's (that of ``rho_tanh(r_c)``), and the full model
