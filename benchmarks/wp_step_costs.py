@@ -2,7 +2,7 @@
 # Run: OMP_NUM_THREADS=1 PYTHONPATH=src .venv/bin/python benchmarks/wp_step_costs.py
 # side-by-side cost per step (one process, one after the other, each after a warm-up run)
 import json
-from phagompi.commands import workprecision as wp
+from phagompi.runs import workprecision as wp
 out = {}
 def cost(label, scene, over, t_end, dt, extra=(), scheme="paper", reps=2):
     sc = wp.make_scene(scene, over, t_end, t_end, ["numerics.reference=none", *extra])

@@ -16,7 +16,8 @@ from mpi4py import MPI
 
 from phagompi.io.checkpoint import CheckpointError, checksum, list_checkpoints
 from phagompi.core.grid import Grid
-from phagompi.commands.run import resume_run, run_scene
+from phagompi.runs.resume import resume_run
+from phagompi.runs.run import run_scene
 
 SMALL = ["grid.n=32", "cell.radius=5", "particles.0.radius=2", "time.scheme=etdrk2", "time.dt=0.05",
          "cell.center=[12.8,12.8,11.0]", "numerics.reference=none", "output.checkpoint_every=0.5",
@@ -158,11 +159,19 @@ def mpirun_env():
 def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):
     out = tmp_path / "run"
     sets = sum((["--set", s] for s in SMALL + ["time.t_end=2"]), [])
-    # the private test hook of phagompi.commands.run: SIGKILL inside the second checkpoint write
+    # SIGKILL inside the second checkpoint's write: the script wraps the collective block
+    # write that checkpoint.py uses (no hook in the production code) and kills the process at
+    # its first call into any checkpoint file but the first
     script = ("import os, signal, sys\n"
-              "from phagompi.commands import cli, run\n"
-              "run._checkpoint_fault = lambda n: ((lambda: os.kill(os.getpid(), signal.SIGKILL))\n"
-              "                                   if n == 2 else None)\n"
+              "from phagompi.commands import cli\n"
+              "from phagompi.io import checkpoint\n"
+              "write = checkpoint.write_block\n"
+              "def killing(dset, *a, **k):\n"
+              "    name = os.path.basename(dset.file.filename)\n"
+              "    if name.startswith('.ckpt_') and '0000000010' not in name:\n"
+              "        os.kill(os.getpid(), signal.SIGKILL)\n"
+              "    return write(dset, *a, **k)\n"
+              "checkpoint.write_block = killing\n"
               "sys.exit(cli.main(sys.argv[1:]))\n")
     r = subprocess.run([sys.executable, "-c", script, "run", "demo", "--out", str(out), *sets],
                        capture_output=True, text=True, timeout=300)

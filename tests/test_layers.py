@@ -3,7 +3,7 @@
 Each sub-package imports only from the layers below it:
 
     config < core.kernels < core < physics < setup < simulation < io < analysis, reduced
-    < commands, api
+    < runs < commands, api
 
 (``from phagompi import __version__`` is allowed everywhere; the package's ``__init__`` loads
 the API lazily.)  Imports are absolute, and a private name (``_x``) is used only in the module
@@ -18,7 +18,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "phagompi"
 
 LAYERS = {"config": 0, "core.kernels": 1, "core": 2, "physics": 3, "setup": 4, "simulation": 5,
-          "io": 6, "analysis": 7, "reduced": 7, "commands": 8}
+          "io": 6, "analysis": 7, "reduced": 7, "runs": 8, "commands": 9}
 SAME_LAYER = {"api": "commands"}     # the Python API is the command layer's other face
 
 
@@ -95,7 +95,7 @@ def test_the_rule_catches_upward_and_sideways_imports():
     def check(module, text):
         return layering_violations(module, ast.parse(text))
 
-    assert check("phagompi.core.grid", "def f():\n    from phagompi.commands.run import run_scene\n")
+    assert check("phagompi.core.grid", "def f():\n    from phagompi.runs.run import run_scene\n")
     assert check("phagompi.core.kernels.jit", "from phagompi.core import grid\n")
     assert check("phagompi.analysis.plotting", "import phagompi.reduced.run\n")
     assert not check("phagompi.commands.run", "from phagompi.core.grid import Grid\n")

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from mpi4py import MPI
 
-from phagompi.commands.run import run_scene
+from phagompi.runs.run import run_scene
 from phagompi.core.grid import Grid
 
 SCENE = ["grid.n=32", "cell.radius=5", "particles.0.radius=2", "time.dt=0.05", "time.t_end=0.5",

@@ -266,7 +266,7 @@ def test_cli_plots_everything_without_a_display(tmp_path):
 
 
 def test_a_real_tiny_run_plots(tmp_path):
-    from phagompi.commands.run import run_scene
+    from phagompi.runs.run import run_scene
 
     sets = ["grid.n=32", "cell.radius=8", "cell.center=[12.8,12.8,10]", "particles.0.radius=2",
             "time.t_end=1", "output.snapshot_every=1", "output.checkpoint_every=0",

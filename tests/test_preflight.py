@@ -17,8 +17,10 @@ from mpi4py import MPI
 
 import fakecupy
 from test_checkpoint import SMALL, shared_tmp
-from phagompi.commands import run as run_module
-from phagompi.commands.run import resume_run, run_scene
+from phagompi.runs import resume as resume_module
+from phagompi.runs import run as run_module
+from phagompi.runs.resume import resume_run
+from phagompi.runs.run import run_scene
 from phagompi.core.backend import BackendError
 from phagompi.core.errors import InputError, ResourceError
 from phagompi.io.checkpoint import CheckpointError, list_checkpoints
@@ -52,7 +54,8 @@ def no_heavy_work(monkeypatch):
         raise AssertionError("heavy work started before the pre-flight refusal")
     monkeypatch.setattr(run_module, "a_full", heavy)
     monkeypatch.setattr(run_module, "build", heavy)
-    monkeypatch.setattr(run_module, "make_grid", heavy)
+    monkeypatch.setattr(resume_module, "build", heavy)
+    monkeypatch.setattr(resume_module, "make_grid", heavy)
 
 
 # ---------------------------------------------------------------------------- 6: before heavy work

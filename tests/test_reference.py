@@ -2,7 +2,7 @@
 
 import pytest
 
-from phagompi.simulation import reference
+from phagompi.runs import reference
 from phagompi.setup.scene import SceneError
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from phagompi.setup.build import build
 from phagompi.setup.scene import load_scene
-from phagompi.simulation.reference import cache_key, grid_offset, reference_scene
+from phagompi.runs.reference import cache_key, grid_offset, reference_scene
 
 # r_c 6 cell, r_p 2.5 bead touching it from above, on a 32^3 grid at dx 0.8: the bead's centre
 # (z = 12.4 + 8.5 = 20.9) is 0.125 grid spacings off the grid, the box centre is on it

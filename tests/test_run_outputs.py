@@ -6,7 +6,8 @@ import h5py
 import pytest
 from mpi4py import MPI
 
-from phagompi.commands.run import resume_run, run_scene
+from phagompi.runs.resume import resume_run
+from phagompi.runs.run import run_scene
 from test_checkpoint import shared_tmp
 
 pytestmark = pytest.mark.mpi

@@ -111,7 +111,7 @@ def test_run_writes_outputs_and_refuses_to_overwrite(tmp_path):
 @pytest.mark.parametrize("name", sorted(PAPER_SCENES))
 def test_builtin_scene_runs_coarse(tmp_path, name):
     """Every built-in scene at 48^3, dx 2.2 (box 105.6 um): builds, runs, stays in range."""
-    from phagompi.commands.run import run_scene
+    from phagompi.runs.run import run_scene
 
     overrides = ["grid.n=48", "grid.dx=2.2", "time.dt=0.01", "time.t_end=0.3",
                  "time.output_every=0.1", "numerics.reference=none", "model.static_relax_time=1.0"]
@@ -132,7 +132,7 @@ def test_reference_refuses_a_cell_without_bulk(tmp_path):
     """A cell barely larger than the interface around a big bead has no bulk: refused, after
     the two retries at half the step (24^3 and reference_dt 0.08 instead of 32^3 and 0.02: the
     same three runs and refusal, rho_max 0.02 instead of 0.01, 5x less CPU time)."""
-    from phagompi.simulation.reference import a_full
+    from phagompi.runs.reference import a_full
     from mpi4py import MPI
 
     scene = load_scene("demo", ["grid.n=24", "cell.radius=2", "particles.0.radius=6",

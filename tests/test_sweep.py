@@ -17,7 +17,9 @@ from mpi4py import MPI
 from phagompi.commands.cli import main
 from phagompi.analysis.extrapolate import final_engulfment
 from phagompi.setup.scene import load_scene
-from phagompi.commands.sweep import SUMMARY_TAIL, SweepError, load_sweep, run_sweep, t_half
+from phagompi.io.sweepdir import SUMMARY_TAIL
+from phagompi.runs.sweep import run_sweep, t_half
+from phagompi.setup.sweep import SweepError, load_sweep
 
 # a cell of radius 9 um and a bead of 3 um on a 32^3 grid (dx 1): about 170 steps/s on 1 core
 SMALL = {"grid.n": 32, "grid.dx": 1.0, "cell.radius": 9.0, "cell.center": [16.0, 16.0, 13.0],

@@ -4,7 +4,7 @@ observed orders are the schemes' orders, and the outputs are written."""
 import json
 import math
 
-from phagompi.commands import workprecision as wp
+from phagompi.runs import workprecision as wp
 
 
 def test_quick_study_orders_tolerance_and_outputs(tmp_path):

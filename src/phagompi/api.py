@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from phagompi.io.rundir import Fields, observables_arrays, read_fields
+from phagompi.io.rundir import Fields, RunDirectory, observables_arrays, read_fields
 
 __all__ = ["load_scene", "build_simulation", "run", "resume", "read_observables", "read_fields",
            "RunResult", "Fields"]
@@ -58,7 +58,7 @@ def build_simulation(scene, comm=None):
     checking that the fields stay finite and keeping one observables row every
     time.output_every in ``sim.callback("observables").rows`` (A is nan: no reference).
     More actions attach with ``sim.add_callback(Schedule..., action)``."""
-    from phagompi.commands.run import integrator_for
+    from phagompi.runs.run import integrator_for
     from phagompi.physics.observables import Observables
     from phagompi.setup.build import build
     from phagompi.simulation.callbacks import standard_simulation
@@ -102,7 +102,7 @@ def run(scene=None, out=None, *, overrides=(), overwrite=False, comm=None, **set
     """Run a scene (a source or a dict as for :func:`load_scene`, with overrides) into ``out``
     (default ``out/<scene name>``), exactly as ``phagompi run``; collective over ``comm``
     (default COMM_WORLD).  An ``out`` holding a run is refused unless ``overwrite``."""
-    from phagompi.commands.run import default_out, run_scene
+    from phagompi.runs.run import default_out, run_scene
 
     scene = load_scene(scene, overrides, **sets)
     out = Path(out) if out is not None else default_out(scene)
@@ -112,9 +112,10 @@ def run(scene=None, out=None, *, overrides=(), overwrite=False, comm=None, **set
 
 def resume(directory, *, overrides=(), checkpoint=None, comm=None, **sets):
     """Continue the run in ``directory`` from its newest valid checkpoint (or ``checkpoint``),
-    exactly as ``phagompi resume``; only time.t_end, time.progress_every, numerics.threads and
-    output.* may be overridden."""
-    from phagompi.commands.run import resume_run
+    exactly as ``phagompi resume``; only the keys of ``phagompi.setup.scene.RESUMABLE``
+    (``RESUMABLE_TEXT``: time.t_end, time.progress_every, numerics.threads and output.*) may be
+    overridden."""
+    from phagompi.runs.resume import resume_run
 
     status = resume_run(directory, overrides_of(overrides, sets), checkpoint=checkpoint, comm=comm)
     return _result(status, Path(directory), comm)
@@ -125,14 +126,9 @@ def _result(status, out, comm):
 
     comm = MPI.COMM_WORLD if comm is None else comm
     summary = None
-    if comm.Get_rank() == 0:
-        try:
-            word = (out / "run.status").read_text().strip() if (out / "run.status").is_file() else None
-            columns = observables_arrays(out)
-        except (OSError, ValueError):       # a rank alone must not raise before the bcast
-            word, columns = None, {}
-        n = len(next(iter(columns.values()), []))
-        summary = (word, {k: v[-1].item() for k, v in columns.items()} if n else {})
+    if comm.Get_rank() == 0:                # a rank alone must not raise before the bcast
+        rundir = RunDirectory(out)
+        summary = (rundir.status(), rundir.last_observables())
     word, last = comm.bcast(summary, root=0)
     return RunResult(int(status), word, out, last)
 

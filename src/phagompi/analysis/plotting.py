@@ -9,36 +9,32 @@ command, which plots on rank 0.
 
 from __future__ import annotations
 
-import csv
 import math
-import tomllib
 from pathlib import Path
 
 import numpy
 
-from phagompi.io.rundir import observables_arrays
+from phagompi.analysis.sections import (list_snapshots, load_scene, load_snapshot,  # noqa: F401
+                                        pick_snapshot,
+                                        plot_section, plot_snapshot, sample_section, section_plane)
+from phagompi.analysis.style import fmt_value, key_name, new_axes
+from phagompi.analysis.uptake import plot_uptake, uptake_table  # noqa: F401
 from phagompi.core.errors import InputError
+from phagompi.io.rundir import RunDirectory
+from phagompi.io.sweepdir import SweepDirectory
 
 KINDS = ("A", "P", "deltaA", "uptake", "snapshot", "section")
-SUCCESS = ("ok", "done")
-NICE = {"model.alpha": r"$\alpha$", "model.beta": r"$\beta$", "model.kappa": r"$\kappa$",
-        "cell.radius": r"$r_c$", "model.tau": r"$\tau$"}
 
 
 # ---------------------------------------------------------------- reading run directories
 
 def load_observables(directory):
     """observables.csv of a run as {column: array}; ValueError when it is missing or empty."""
-    columns = observables_arrays(directory)
+    rundir = RunDirectory(directory)
+    columns = rundir.observables()
     if not len(next(iter(columns.values()))):
-        raise InputError(f"{Path(directory) / 'observables.csv'}: has no data rows")
+        raise InputError(f"{rundir.observables_path}: has no data rows")
     return columns
-
-
-def load_scene(directory):
-    """The run's resolved scene.toml as a dict ({} when absent)."""
-    path = Path(directory) / "scene.toml"
-    return tomllib.loads(path.read_text()) if path.is_file() else {}
 
 
 def _flat(scene):
@@ -80,19 +76,6 @@ def differing_keys(scenes):
     return primary or diff
 
 
-def _fmt(v):
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
-def _key_name(key, n_particles):
-    if key in NICE:
-        return NICE[key]
-    parts = key.split(".")
-    if parts[0] == "particles" and parts[2] == "radius":
-        return r"$r_p$" if n_particles <= 1 else rf"$r_{{p,{int(parts[1]) + 1}}}$"
-    return key
-
-
 def run_labels(dirs, key=None):
     """Legend labels: ``key = value`` for the given key (dotted, or its last part), else the
     keys that differ between the runs' scenes (at most two), else scene names, else dir names."""
@@ -108,27 +91,18 @@ def run_labels(dirs, key=None):
     else:
         keys = differing_keys(scenes) if all(scenes) and len(dirs) > 1 else []
     if keys and len(keys) <= 2:
-        return [", ".join(f"{_key_name(k, npart)} = {_fmt(f.get(k))}" for k in keys) for f in flats]
+        return [", ".join(f"{key_name(k, npart)} = {fmt_value(f.get(k))}" for k in keys) for f in flats]
     names = [s.get("name", "") for s in scenes]
     if all(names) and len(set(names)) == len(names):
         return names
     return [Path(d).resolve().name for d in dirs]
 
 
-def _axes(ax, projection=None, size=(6.0, 4.2)):
-    if ax is not None:
-        return ax.figure, ax
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    return fig, fig.add_subplot(projection=projection)
-
-
 # ---------------------------------------------------------------- time series
 
 def plot_A(dirs, ax=None, loglog=False, label=None, guide=True):
     """A(t) of each run (Fig. 2A), with a t^2 guide line; returns the figure."""
-    fig, ax = _axes(ax)
+    fig, ax = new_axes(ax)
     data = [load_observables(d) for d in dirs]
     for obs, lab in zip(data, run_labels(dirs, label)):
         t, a = obs["t"], obs["A"]
@@ -166,7 +140,7 @@ def _t2_guide(ax, data, loglog):
 
 def plot_P(dirs, ax=None, label=None):
     """P(t) of each run (Fig. 2B), its maximum marked; returns the figure."""
-    fig, ax = _axes(ax)
+    fig, ax = new_axes(ax)
     for d, lab in zip(dirs, run_labels(dirs, label)):
         obs = load_observables(d)
         t, p = obs["t"], obs["P"]
@@ -205,7 +179,7 @@ def plot_deltaA(dirs, reference, ax=None, label=None):
     particles); returns the figure."""
     if reference is None:
         raise InputError("deltaA: needs --reference DIR (the run to subtract)")
-    fig, ax = _axes(ax)
+    fig, ax = new_axes(ax)
     ref_name = run_labels([reference])[0]
     for n, (d, lab) in enumerate(zip(dirs, run_labels(dirs, label))):
         for m, (suffix, (t, da)) in enumerate(delta_a(d, reference).items()):
@@ -220,271 +194,18 @@ def plot_deltaA(dirs, reference, ax=None, label=None):
 
 # ---------------------------------------------------------------- sweep summary
 
-def _number(text):
-    try:
-        return float(text)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def uptake_table(summary):
-    """From a sweep's summary.csv (or its directory): (xkey, xs, ykey, ys, value, flag, status),
-    ``value[j, i]`` at ``ys[j], xs[i]``: A_inf, else A_final; ``flag``/``status`` as strings.
-    The swept key ending in ``alpha`` goes on x; levels sort as numbers (or as text)."""
-    path = Path(summary)
-    path = path / "summary.csv" if path.is_dir() else path
-    if not path.is_file():
-        raise InputError(f"{summary}: no summary.csv (not a sweep directory)")
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        rows, cols = list(reader), reader.fieldnames or []
-    if "case" not in cols or "status" not in cols:
-        raise InputError(f"{path}: needs the columns case ... status")
-    keys = cols[cols.index("case") + 1:cols.index("status")]
-    if len(keys) not in (1, 2):
-        raise InputError(f"{path}: uptake needs a sweep over one or two keys, it varies {len(keys)} "
-                         f"({', '.join(keys)})")
-    if len(keys) == 1:
-        xkey, ykey = keys[0], None
-    else:
-        xkey, ykey = (keys[1], keys[0]) if keys[1].endswith("alpha") else (keys[0], keys[1])
-    def level(key, r):
-        return r[key] if key in text_keys else _number(r[key])
-
-    text_keys = {k for k in keys if any(math.isnan(_number(r[k])) for r in rows)}
-    xs = sorted({level(xkey, r) for r in rows})
-    ys = sorted({level(ykey, r) for r in rows}) if ykey else [""]
-    value = numpy.full((len(ys), len(xs)), math.nan)
-    flag = numpy.full(value.shape, "", dtype=object)
-    status = numpy.full(value.shape, "missing", dtype=object)
-    for r in rows:
-        i = xs.index(level(xkey, r))
-        j = ys.index(level(ykey, r)) if ykey else 0
-        v = _number(r.get("A_inf"))
-        value[j, i] = v if math.isfinite(v) else _number(r.get("A_final"))
-        flag[j, i], status[j, i] = r.get("A_inf_flag", ""), r["status"]
-    return xkey, xs, ykey, ys, value, flag, status
-
-
-def plot_uptake(summary, ax=None):
-    """Heatmap of the final engulfment A_inf over two swept keys (Fig. 2C); cells whose A_inf
-    flag is not ``ok`` hatched, failed cases grey; returns the figure."""
-    xkey, xs, ykey, ys, value, flag, status = uptake_table(summary)
-    fig, ax = _axes(ax, size=(6.0, 4.6))
-    ok = numpy.isin(status.astype(str), SUCCESS) & numpy.isfinite(value)
-    shown = numpy.ma.masked_where(~ok, value)
-    ax.set_facecolor("0.75")
-    mesh = ax.pcolormesh(numpy.arange(len(xs) + 1) - 0.5, numpy.arange(len(ys) + 1) - 0.5, shown,
-                         cmap="viridis", vmin=0.0, vmax=max(1.0, float(numpy.nanmax(value, initial=0))))
-    mesh.set_gid("uptake")
-    for j in range(len(ys)):
-        for i in range(len(xs)):
-            if not ok[j, i]:
-                ax.text(i, j, str(status[j, i]), ha="center", va="center", fontsize=7, color="0.2")
-                continue
-            if flag[j, i] not in ("ok", ""):
-                ax.add_patch(_hatch(i, j))
-            ax.text(i, j, f"{value[j, i]:.2f}", ha="center", va="center", fontsize=7,
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
-    ax.set_xticks(range(len(xs)), [_fmt(x) for x in xs])
-    ax.set_yticks(range(len(ys)), [_fmt(y) for y in ys])
-    ax.set_xlabel(_axis_name(xkey))
-    if ykey:
-        ax.set_ylabel(_axis_name(ykey))
-    fig.colorbar(mesh, ax=ax, label=r"$A(t\to\infty)$")
-    if (flag[ok] != "ok").any() or not ok.all():
-        ax.set_title("hatched: A_inf flag not ok (A_final where no A_inf); grey: failed",
-                     fontsize=8)
-    return fig
-
-
-def _hatch(i, j):
-    from matplotlib.patches import Rectangle
-
-    return Rectangle((i - 0.5, j - 0.5), 1, 1, fill=False, hatch="///", edgecolor="0.9", lw=0)
-
-
-def _axis_name(key):
-    unit = " (µm/s)" if key.endswith("alpha") else (" (µm)" if key.endswith("radius") else "")
-    return f"{_key_name(key, 1)}{unit}  [{key}]"
-
-
-# ---------------------------------------------------------------- snapshots
-
-def list_snapshots(directory):
-    """[(k, t, path)] of the run's snapshots/snap_<k>.h5, in order."""
-    import h5py
-
-    out = []
-    for path in sorted((Path(directory) / "snapshots").glob("snap_*.h5")):
-        with h5py.File(path, "r") as f:
-            out.append((int(path.stem[5:]), float(f.attrs["t"]), path))
-    return out
-
-
-def pick_snapshot(directory, time=None, index=None):
-    """(k, t, path): snapshot number ``index`` (as in snap_<k>.h5; negative counts from the
-    end), or the one nearest ``time``, or the last."""
-    snaps = list_snapshots(directory)
-    if not snaps:
-        raise InputError(f"{directory}: no snapshots (run with --set output.snapshot_every=...)")
-    if index is not None:
-        if index < 0 and -index <= len(snaps):
-            return snaps[index]
-        hit = [s for s in snaps if s[0] == index]
-        if not hit:
-            raise InputError(f"{directory}: no snapshot {index} (there are {snaps[0][0]}..{snaps[-1][0]})")
-        return hit[0]
-    if time is not None:
-        return min(snaps, key=lambda s: abs(s[1] - time))
-    return snaps[-1]
-
-
-def load_snapshot(directory, time=None, index=None, max_points=192 ** 3):
-    """(t, fields, dx): rho, pabs, Phi_* as [x, y, z] arrays, read with a stride when the grid
-    has more than ``max_points`` points; dx the (strided) spacing in microns."""
-    import h5py
-
-    k, t, path = pick_snapshot(directory, time, index)
-    grid = load_scene(directory).get("grid")
-    if not grid:
-        raise InputError(f"{directory}: no scene.toml (needed for the grid spacing)")
-    fields = {}
-    with h5py.File(path, "r") as f:
-        shape = f["rho"].shape
-        s = max(1, math.ceil((numpy.prod(shape) / max_points) ** (1 / 3)))
-        for name in ("rho", "pabs"):
-            if name in f:
-                fields[name] = f[name][::s, ::s, ::s].T
-    static = path.parent / "static.h5"
-    if static.is_file():
-        with h5py.File(static, "r") as f:
-            for name in f:
-                if name.startswith("Phi_"):
-                    fields[name] = f[name][::s, ::s, ::s].T
-    return t, fields, [grid["dx"] * s] * 3
-
-
-def plot_snapshot(directory, time=None, index=None, view=(25.0, -60.0), ax=None):
-    """Shaded 3D picture of a snapshot: rho = 1/2 (cell), Phi = 1/2 (particles, substrate);
-    returns the figure."""
-    from phagompi.analysis import render3d
-
-    t, fields, dx = load_snapshot(directory, time, index)
-    fig, ax = _axes(ax, projection="3d", size=(6.0, 5.5))
-    cropped, origin, spacing, stride = render3d.prepare(fields, dx)
-    cropped.pop("pabs", None)
-    render3d.draw(ax, render3d.surfaces(cropped, origin, spacing), view)
-    every = round(spacing[0] / load_scene(directory)["grid"]["dx"])
-    note = f" (grid points strided by {every})" if every > 1 else ""
-    ax.set_title(f"t = {t:g} s{note}")
-    return fig
-
-
-def _cell_centre(rho, dx):
-    from phagompi.analysis.render3d import centre_shift
-
-    shift = centre_shift(rho > 0.5)
-    rolled = numpy.roll(rho > 0.5, shift, axis=(0, 1, 2))
-    if not rolled.any():
-        raise InputError("snapshot: rho is nowhere above 1/2 (no cell to cut through)")
-    idx = numpy.argwhere(rolled).mean(axis=0)
-    return (idx - shift) * numpy.asarray(dx)
-
-
-def section_plane(directory, fields, dx, plane="auto"):
-    """(point, h, v, h_name, mid): the plane through the first particle's centre (else the
-    cell's) spanned by the unit vectors h and v (z, or y for ``xy``), and the point midway
-    between the cell's and the particle's centres (minimum image) to centre the picture on.
-    ``auto``: h along the horizontal part of cell centre -> particle centre (x, or y, when that
-    is within dx/2 of it); or ``xz``, ``yz``, ``xy``."""
-    cell = _cell_centre(fields["rho"], dx)
-    parts = load_scene(directory).get("particles", [])
-    point = numpy.asarray(parts[0]["center"], float) if parts else cell
-    lengths = numpy.array(fields["rho"].shape) * numpy.asarray(dx)
-    d = (point - cell + lengths / 2) % lengths - lengths / 2        # minimum image
-    mid = point - d / 2
-    z = numpy.array([0, 0, 1.0])
-    axes = {"xz": ([1.0, 0, 0], z, "x"), "yz": ([0, 1.0, 0], z, "y"), "xy": ([1.0, 0, 0], [0, 1.0, 0], "x")}
-    if plane in axes:
-        h, v, name = axes[plane]
-        return point, numpy.array(h), numpy.array(v), name, mid
-    if plane != "auto":
-        raise InputError(f"--plane {plane!r}: choose auto, xz, yz or xy")
-    hor = numpy.array([d[0], d[1], 0.0])
-    if abs(d[1]) < 0.5 * dx[1]:                  # snap to the grid's planes within dx/2
-        return point, numpy.array([1.0, 0, 0]), z, "x", mid
-    if abs(d[0]) < 0.5 * dx[0]:
-        return point, numpy.array([0, 1.0, 0]), z, "y", mid
-    h = hor / numpy.linalg.norm(hor)
-    return point, h, z, f"s along ({h[0]:.2f}, {h[1]:.2f}, 0)", mid
-
-
-def sample_section(fields, dx, point, h, v, mid=None):
-    """(s, w, {name: 2D array [w, s]}): the fields on the plane point + s h + w v (periodic),
-    s and w at spacing dx over one box length each, centred on the projection of ``mid``
-    (default ``point``)."""
-    from phagompi.analysis.render3d import trilinear
-
-    dx = numpy.asarray(dx, float)
-    n = numpy.array(fields["rho"].shape)
-    lh, lv = float(numpy.abs(h) @ (n * dx)), float(numpy.abs(v) @ (n * dx))
-    off = numpy.zeros(3) if mid is None else numpy.asarray(mid, float) - point
-    d = float(dx[0])
-    s = off @ h + numpy.arange(-lh / 2, lh / 2, d)
-    w = off @ v + numpy.arange(-lv / 2, lv / 2, d)
-    S, W = numpy.meshgrid(s, w)
-    pts = (point + S[..., None] * h + W[..., None] * v) / dx
-    return s, w, {k: trilinear(f, pts) for k, f in fields.items()}
-
-
-def plot_section(directory, time=None, index=None, plane="auto", fig=None):
-    """Cross-section through the particle axis: rho and |p| in colour, the cell (rho = 1/2)
-    and particle (Phi = 1/2) outlines; returns the figure."""
-    t, fields, dx = load_snapshot(directory, time, index)
-    point, h, v, hname, mid = section_plane(directory, fields, dx, plane)
-    s, w, cut = sample_section(fields, dx, point, h, v, mid)
-    hc = s + float(point @ h)
-    vc = w + float(point @ v)
-    if fig is None:
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(10.0, 4.4), layout="constrained")
-    panels = [("rho", r"$\rho$", "viridis")] + ([("pabs", "|p|", "cividis")] if "pabs" in cut else [])
-    vname = "z" if v[2] == 1 else "y"
-    for n, (key, title, cmap) in enumerate(panels):
-        ax = fig.add_subplot(1, len(panels), n + 1)
-        im = ax.pcolormesh(hc, vc, cut[key], cmap=cmap, shading="auto",
-                           vmin=0.0 if key == "pabs" else None)
-        fig.colorbar(im, ax=ax, label=title, shrink=0.9)
-        cs = ax.contour(hc, vc, cut["rho"], levels=[0.5], colors="white", linewidths=1.2)
-        cs.set_gid("cell")
-        for k, f in cut.items():
-            if k.startswith("Phi_") and numpy.nanmax(f) > 0.5 > numpy.nanmin(f):
-                sub = k == "Phi_substrate"
-                cp = ax.contour(hc, vc, f, levels=[0.5], colors="gold" if sub else "orange",
-                                linewidths=1.2, linestyles="-." if sub else "--")
-                cp.set_gid(k[4:])
-        ax.set_aspect("equal")
-        ax.set_xlabel(f"{hname} (µm)")
-        ax.set_ylabel(f"{vname} (µm)")
-        ax.set_title(f"{title}, t = {t:g} s", fontsize=10)
-    return fig
-
-
 # ---------------------------------------------------------------- the command
 
 def _kinds_for(dirs, kind, reference):
     if kind != "all":
         return [kind]
     kinds = []
-    runs = [d for d in dirs if (Path(d) / "observables.csv").is_file()]
+    runs = [d for d in dirs if RunDirectory(d).is_run()]
     if runs:
         kinds += ["A", "P"] + (["deltaA"] if reference else [])
-    if any((Path(d) / "summary.csv").is_file() for d in dirs):
+    if any(SweepDirectory.holds_summary(d) for d in dirs):
         kinds.append("uptake")
-    if any((Path(d) / "snapshots").is_dir() and any((Path(d) / "snapshots").glob("snap_*.h5"))
-           for d in dirs):
+    if any(list_snapshots(d) for d in dirs):
         kinds += ["snapshot", "section"]
     if not kinds:
         raise InputError(f"{', '.join(map(str, dirs))}: nothing to plot (no observables.csv, "
@@ -510,7 +231,7 @@ def make_plots(dirs, kind="all", out=None, formats=("png",), label=None, referen
     all_mode = kind == "all"
     for k in kinds:
         if k in ("A", "P", "deltaA"):
-            runs = [d for d in dirs if (d / "observables.csv").is_file()] if all_mode else dirs
+            runs = [d for d in dirs if RunDirectory(d).is_run()] if all_mode else dirs
             if k == "A":
                 figures.append(("A-loglog" if loglog else "A", plot_A(runs, loglog=loglog, label=label)))
             elif k == "P":
@@ -518,11 +239,11 @@ def make_plots(dirs, kind="all", out=None, formats=("png",), label=None, referen
             else:
                 figures.append(("deltaA", plot_deltaA(runs, reference, label=label)))
         elif k == "uptake":
-            sweeps = [d for d in dirs if (d / "summary.csv").is_file()] if all_mode else dirs
+            sweeps = [d for d in dirs if SweepDirectory.holds_summary(d)] if all_mode else dirs
             for d in sweeps:
                 figures.append((_prefixed(d, "uptake", len(sweeps)), plot_uptake(d)))
         else:
-            snapdirs = [d for d in dirs if any((d / "snapshots").glob("snap_*.h5"))] if all_mode else dirs
+            snapdirs = [d for d in dirs if list_snapshots(d)] if all_mode else dirs
             for d in snapdirs:
                 _, t, _ = pick_snapshot(d, time, index)
                 name = _prefixed(d, f"{k}-t{t:06.1f}", len(snapdirs))

@@ -97,7 +97,7 @@ def cmd_bench_checkpoint(args):
 
 
 def cmd_bench_wp(args):
-    from phagompi.commands import workprecision as wp
+    from phagompi.runs import workprecision as wp
 
     res = wp.study(quick=args.quick, log=print0)
     print0(wp.table(res))

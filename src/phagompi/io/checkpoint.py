@@ -43,6 +43,10 @@ class CheckpointError(InputError):
     """A checkpoint cannot be used (the message names the file and the reason)."""
 
 
+class NoCheckpoint(CheckpointError):
+    """A checkpoint folder holds no usable checkpoint (none at all, or none valid)."""
+
+
 # ---------------------------------------------------------------------------- checksums
 def _local_checksum(block, slices, global_shape):
     """Sum mod 2^64 of mix(bits, global flat index) over a local block: order independent."""
@@ -114,8 +118,7 @@ def _read_distributed(f, name, grid, slices, path):
     return grid.backend.from_host(block)
 
 
-def write_checkpoint(directory, sim, keep=2, scene=None, kill_hook=None, extra_attrs=None,
-                     observables_rows=0):
+def write_checkpoint(directory, sim, keep=2, extra_attrs=None, observables_rows=0):
     """Write the state of ``sim`` (a :class:`~phagompi.simulation.loop.Simulation`: its
     ``problem``, ``grid``, ``t``, ``step`` and ``integrator``) collectively; returns the final
     path.  ``observables_rows``: the data rows of observables.csv a resume keeps."""
@@ -127,7 +130,7 @@ def write_checkpoint(directory, sim, keep=2, scene=None, kill_hook=None, extra_a
     comm.Barrier()
     final = directory / checkpoint_name(sim.step)
     tmp = directory / f".{final.name}.tmp"
-    scene = pr.scene if scene is None else scene
+    scene = pr.scene
     with h5py.File(tmp, "w", driver="mpio", comm=comm) as f:
         a = f.attrs
         a["format_version"] = FORMAT_VERSION
@@ -150,8 +153,6 @@ def write_checkpoint(directory, sim, keep=2, scene=None, kill_hook=None, extra_a
         for name, s in zip(pr.model.names, pr.state):
             _write_distributed(f, f"state/{name}", grid, s, grid.spectral_slices, grid.spectral_shape,
                                grid.complex_dtype)
-            if kill_hook is not None:
-                kill_hook()
         for b in pr.model.bodies:
             key = b.name.replace(" ", "_")
             _write_distributed(f, f"static/{key}/Phi", grid, b.Phi, grid.physical.slices,
@@ -235,7 +236,7 @@ def newest_valid(directory, comm, log=None):
             if log:
                 log(f"skipping {exc}")
     why = "; ".join(errors) if errors else "none found"
-    raise CheckpointError(f"{directory}: no valid checkpoint ({why})")
+    raise NoCheckpoint(f"{directory}: no valid checkpoint ({why})")
 
 
 def load_arrays(path, grid, names, bodies):

@@ -1,8 +1,12 @@
-"""Reading a run directory back: its observables and its fields, on the global grid.
+"""The run directory: the one owner of its names and formats, for writing and for reading.
 
-A run directory (``phagompi run``'s ``OUT``) holds ``observables.csv``, ``scene.toml``,
-``checkpoints/ckpt_<step>.h5`` and, with ``output.snapshot_every``, ``snapshots/snap_<k>.h5``.
-These readers are serial: they touch no communicator, so call them where the arrays are wanted
+A run directory (``phagompi run``'s ``OUT``) holds ``scene.toml`` (the resolved scene),
+``observables.csv`` (one row per output time), ``run.log`` (what the run printed),
+``run.status`` (one word: running, done, interrupted or unstable; for job scripts),
+``checkpoints/ckpt_<step>.h5`` and, with ``output.snapshot_every``, ``snapshots/snap_<k>.h5``
+and ``fields.xdmf``.  :class:`RunDirectory` names every one of them; nobody else spells them.
+
+The readers are serial: they touch no communicator, so call them where the arrays are wanted
 (in a script under ``mpirun``, typically on rank 0 only).  A field read assembles the whole grid
 in the memory of the calling process.  Only numpy is imported up front (h5py, mpi4py and the
 grid when fields are read), so the plots can use the observables reader without MPI.
@@ -21,6 +25,196 @@ import numpy
 
 from phagompi.core.errors import InputError
 
+#: The line prefix of a run's stop reason in run.log (written and read only here).
+STOP_PREFIX = "phagompi: "
+
+
+class Logger:
+    """Rank 0 prints and appends to a log file (run.log)."""
+
+    def __init__(self, comm, path=None):
+        self.comm = comm
+        self._f = open(path, "a") if (path is not None and comm.Get_rank() == 0) else None
+
+    def __call__(self, *parts):
+        if self.comm.Get_rank() == 0:
+            text = " ".join(str(p) for p in parts)
+            print(text, flush=True)
+            if self._f is not None:
+                self._f.write(text + "\n")
+                self._f.flush()
+
+    def quiet(self, *parts):
+        """Into the log file only, not on the console."""
+        if self._f is not None:
+            self._f.write(" ".join(str(p) for p in parts) + "\n")
+            self._f.flush()
+
+    def stop(self, reason):
+        """The run's stop reason, in the one format :meth:`RunDirectory.stop_reason` reads."""
+        self(STOP_PREFIX + reason)
+
+    def close(self):
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+class RunDirectory:
+    """The files of one run directory: their names, their formats, their writers and readers.
+
+    Writers that touch the disk act on rank 0 only where they take a ``comm``; the readers are
+    serial."""
+
+    SCENE = "scene.toml"
+    OBSERVABLES = "observables.csv"
+    LOG = "run.log"
+    STATUS = "run.status"
+    CHECKPOINTS = "checkpoints"
+    SNAPSHOTS = "snapshots"
+    XDMF = "fields.xdmf"
+    STATUSES = ("running", "done", "interrupted", "unstable")
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def __fspath__(self):
+        return str(self.path)
+
+    def __str__(self):
+        return str(self.path)
+
+    # the paths
+    @property
+    def scene_path(self):
+        return self.path / self.SCENE
+
+    @property
+    def observables_path(self):
+        return self.path / self.OBSERVABLES
+
+    @property
+    def log_path(self):
+        return self.path / self.LOG
+
+    @property
+    def status_path(self):
+        return self.path / self.STATUS
+
+    @property
+    def checkpoints(self):
+        return self.path / self.CHECKPOINTS
+
+    @property
+    def snapshots(self):
+        return self.path / self.SNAPSHOTS
+
+    @property
+    def xdmf(self):
+        return self.path / self.XDMF
+
+    # what it holds
+    def is_run(self):
+        """True when it holds a run's observables (what ``phagompi resume`` needs first)."""
+        return self.observables_path.is_file()
+
+    def held(self):
+        """The names of the files that make it hold an earlier run."""
+        return [n for n in (self.OBSERVABLES, self.SCENE) if (self.path / n).exists()]
+
+    def has_checkpoints(self):
+        from phagompi.io.checkpoint import list_checkpoints
+
+        return bool(list_checkpoints(self.checkpoints))
+
+    def prepare(self, comm, overwrite):
+        """Collective: make the directory for a new run (its old checkpoints removed); one that
+        holds a run is refused unless ``overwrite``, which clears its observables and log."""
+        from phagompi.io.checkpoint import list_checkpoints
+
+        ok, error = True, None
+        if comm.Get_rank() == 0:
+            ok = overwrite or not self.held()
+            try:
+                if ok:
+                    self.path.mkdir(parents=True, exist_ok=True)
+                    if overwrite:
+                        for p in (self.observables_path, self.log_path):
+                            p.unlink(missing_ok=True)
+                    for old in list_checkpoints(self.checkpoints):
+                        old.unlink()                # a new run: no checkpoint of another
+            except OSError as exc:
+                error = f"--out {self.path}: cannot be written ({exc.strerror or exc})"
+        ok, error = comm.bcast((ok, error), root=0)
+        if error is not None:
+            raise InputError(error)
+        if not ok:
+            raise InputError(f"--out {self.path}: holds an earlier run ({self.OBSERVABLES}); "
+                             "choose another directory or pass --overwrite")
+        return self
+
+    # scene.toml
+    def write_scene(self, text, comm):
+        if comm.Get_rank() == 0:
+            self.scene_path.write_text(text)
+
+    def read_scene(self):
+        """scene.toml as a dict (the resolved scene as written, not validated again)."""
+        if not self.scene_path.is_file():
+            raise InputError(f"{self.path}: no {self.SCENE} (not a complete phagompi run directory)")
+        return tomllib.loads(self.scene_path.read_text())
+
+    # run.status and run.log
+    def set_status(self, word, comm):
+        """run.status: running, done, interrupted (resume it) or unstable; for job scripts."""
+        assert word in self.STATUSES, word
+        if comm.Get_rank() == 0:
+            self.status_path.write_text(word + "\n")
+
+    def status(self):
+        """The word in run.status, or None when absent or unreadable."""
+        try:
+            return self.status_path.read_text().strip() or None
+        except OSError:
+            return None
+
+    def logger(self, comm):
+        return Logger(comm, self.log_path)
+
+    def append_log(self, text):
+        """Serial: one line appended to run.log (a sweep's verdict on a case)."""
+        with open(self.log_path, "a") as f:
+            f.write(text + "\n")
+
+    def stop_reason(self):
+        """The last stop reason :meth:`Logger.stop` wrote ("" when none)."""
+        try:
+            text = self.log_path.read_text()
+        except OSError:
+            return ""
+        lines = [ln for ln in text.splitlines() if ln.startswith(STOP_PREFIX)]
+        return lines[-1][len(STOP_PREFIX):].removeprefix("stopped: ") if lines else ""
+
+    # observables.csv
+    def observables_writer(self, columns, comm, keep_rows=None):
+        """The writer of observables.csv (a new file, or with ``keep_rows`` a resumed one)."""
+        from phagompi.simulation.callbacks import CSVWriter
+
+        return CSVWriter(self.observables_path, columns, comm, keep_rows=keep_rows)
+
+    def observables(self):
+        """observables.csv as ``{column: array}`` (:func:`observables_arrays`)."""
+        return observables_arrays(self.path)
+
+    def last_observables(self):
+        """The last row of observables.csv as {column: value} ({} when none or unreadable)."""
+        try:
+            columns = self.observables()
+        except (OSError, ValueError):
+            return {}
+        n = len(next(iter(columns.values()), []))
+        return {k: v[-1].item() for k, v in columns.items()} if n else {}
+
 
 def observables_arrays(directory):
     """``observables.csv`` of a run as ``{column: array}`` in the file's column order.
@@ -28,9 +222,9 @@ def observables_arrays(directory):
     Columns that hold only integers (``step``) are int64, the others float64 with the values
     exactly as written (the writer uses ``repr``); an empty cell reads as NaN.  No data rows
     give empty arrays.  ValueError when the file is missing."""
-    path = Path(directory) / "observables.csv"
+    path = RunDirectory(directory).observables_path
     if not path.is_file():
-        raise InputError(f"{directory}: no observables.csv (not a phagompi run directory)")
+        raise InputError(f"{directory}: no {RunDirectory.OBSERVABLES} (not a phagompi run directory)")
     with open(path, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
@@ -71,13 +265,14 @@ def field_sources(directory):
     import h5py
 
     from phagompi.io.checkpoint import CheckpointError, list_checkpoints, read_header, validate_header
+    from phagompi.io.snapshots import list_snapshots
 
-    d = Path(directory)
+    d = RunDirectory(directory)
     found = []
-    for path in sorted((d / "snapshots").glob("snap_*.h5")):
+    for path in list_snapshots(d.snapshots):
         with h5py.File(path, "r") as f:
             found.append((float(f.attrs["t"]), 0, "snapshot", path))
-    for path in list_checkpoints(d / "checkpoints"):
+    for path in list_checkpoints(d.checkpoints):
         try:
             header = read_header(path)
             validate_header(path, header)
@@ -114,10 +309,7 @@ def read_fields(directory, t=None, kind=None):
 def _from_snapshot(directory, t, path):
     import h5py
 
-    scene_path = Path(directory) / "scene.toml"
-    if not scene_path.is_file():
-        raise InputError(f"{directory}: no scene.toml (needed for the grid spacing)")
-    scene = tomllib.loads(scene_path.read_text())
+    scene = RunDirectory(directory).read_scene()      # for the grid spacing
     with h5py.File(path, "r") as f:
         rho = numpy.ascontiguousarray(f["rho"][...].T)          # stored [z, y, x]
         p = (numpy.stack([f[c][...].T for c in ("px", "py", "pz")]) if "px" in f else None)

@@ -20,6 +20,7 @@ from xml.sax.saxutils import quoteattr
 import h5py
 
 from phagompi.io.hdf5 import write_block
+from phagompi.io.rundir import RunDirectory
 
 
 def _write(f, name, grid, block):
@@ -31,10 +32,25 @@ def _write(f, name, grid, block):
     write_block(dset, (sz, sy, sx), host, grid.comm)
 
 
+SNAPSHOT_GLOB = "snap_*.h5"
+
+
+def snapshot_name(index):
+    return f"snap_{index:06d}.h5"
+
+
+def list_snapshots(directory):
+    """The snapshot files of a snapshots/ folder, in order (none when it does not exist)."""
+    return sorted(Path(directory).glob(SNAPSHOT_GLOB))
+
+
 class SnapshotWriter:
+    """Action: a snapshot of the fields into the run directory ``out`` (a path or a
+    :class:`~phagompi.io.rundir.RunDirectory`), and the XDMF index beside them."""
+
     def __init__(self, out, problem, every, start_index=0):
-        self.out = Path(out)
-        self.dir = self.out / "snapshots"
+        self.out = RunDirectory(out)
+        self.dir = self.out.snapshots
         self.problem, self.grid = problem, problem.grid
         self.every = every
         self.index = start_index
@@ -50,7 +66,7 @@ class SnapshotWriter:
         self.index = index
         self.times = []
         if self.grid.rank == 0:
-            for path in sorted(self.dir.glob("snap_*.h5")):
+            for path in list_snapshots(self.dir):
                 k = int(path.stem[5:])
                 if k > index:
                     path.unlink()
@@ -88,7 +104,7 @@ class SnapshotWriter:
         g, pr = self.grid, self.problem
         self._write_static()
         self.index += 1
-        name = f"snap_{self.index:06d}.h5"
+        name = snapshot_name(self.index)
         with h5py.File(self.dir / name, "w", driver="mpio", comm=g.comm) as f:
             f.attrs["t"] = t
             rho = g.backward_real(pr.state[0])
@@ -108,11 +124,12 @@ class SnapshotWriter:
         nx, ny, nz = g.shape
         dims = f"{nz} {ny} {nx}"
         statics = []
+        rel = RunDirectory.SNAPSHOTS
         for b in model.bodies:
             tag = b.name.replace(" ", "_")
-            statics.append((f"Phi_{tag}", f"snapshots/static.h5:/Phi_{tag}"))
+            statics.append((f"Phi_{tag}", f"{rel}/static.h5:/Phi_{tag}"))
             if b.Psi is not b.Phi:
-                statics.append((f"Psi_{tag}", f"snapshots/static.h5:/Psi_{tag}"))
+                statics.append((f"Psi_{tag}", f"{rel}/static.h5:/Psi_{tag}"))
         prec = 8 if g.real_dtype().itemsize == 8 else 4
 
         def item(path):
@@ -127,7 +144,7 @@ class SnapshotWriter:
                  '<Xdmf Version="3.0">', '<Domain>',
                  '<Grid Name="phagompi" GridType="Collection" CollectionType="Temporal">']
         for index, t in self.times:
-            snap = f"snapshots/snap_{index:06d}.h5"
+            snap = f"{rel}/{snapshot_name(index)}"
             lines.append(f'<Grid Name="t={t:g}" GridType="Uniform">')
             lines.append(f'<Time Value="{t!r}"/>')
             lines.append(f'<Topology TopologyType="3DCoRectMesh" Dimensions="{dims}"/>')
@@ -147,6 +164,7 @@ class SnapshotWriter:
                 lines.append(scalar(name, path))
             lines.append('</Grid>')
         lines += ['</Grid>', '</Domain>', '</Xdmf>']
-        tmp = self.out / ".fields.xdmf.tmp"
+        xdmf = self.out.xdmf
+        tmp = xdmf.with_name(f".{xdmf.name}.tmp")
         tmp.write_text("\n".join(lines) + "\n")
-        tmp.replace(self.out / "fields.xdmf")
+        tmp.replace(xdmf)

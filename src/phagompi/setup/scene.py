@@ -117,8 +117,12 @@ PARTICLE = {
 TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
 
 # what a resume may change: the end time and how the run reports
+#: The keys a resume may change (the one list; every message and check is derived from it).
 RESUMABLE = ({("time", "t_end"), ("time", "progress_every"), ("numerics", "threads")}
              | {("output", k) for k in SECTIONS["output"]})
+RESUMABLE_KEYS = frozenset(f"{s}.{k}" for s, k in RESUMABLE)
+RESUMABLE_TEXT = ", ".join(sorted(k for k in RESUMABLE_KEYS if not k.startswith("output.")))
+RESUMABLE_TEXT += " and output.*"
 
 
 def first_difference(a, b, ignore=RESUMABLE, unplaced=False):

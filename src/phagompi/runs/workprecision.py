@@ -36,7 +36,7 @@ from mpi4py import MPI
 
 from phagompi.setup.build import build
 from phagompi.physics.observables import Observables
-from phagompi.simulation.reference import a_full
+from phagompi.runs.reference import a_full
 from phagompi.setup.scene import load_scene
 from phagompi.simulation.callbacks import standard_simulation
 from phagompi.simulation.loop import Unstable

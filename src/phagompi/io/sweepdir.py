@@ -1,0 +1,133 @@
+"""The sweep directory: the one owner of its names and formats (docs/sweeps.md).
+
+``OUT/sweep.toml`` (the resolved definition), ``OUT/cases/<case id>/`` (each an ordinary run
+directory, :class:`~phagompi.io.rundir.RunDirectory`, plus ``case.json``: status, message, wall
+time) and ``OUT/summary.csv`` (one row per case: the case id, the varied keys, then
+:data:`SUMMARY_TAIL`).  Serial: the writers are called on one rank.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+from phagompi.core.errors import InputError
+from phagompi.io.rundir import RunDirectory
+
+#: The words of a case's status, in the order a report counts them.
+STATUSES = ("done", "failed", "unstable", "interrupted", "running", "pending")
+#: The columns of summary.csv after the case id and the varied keys.
+SUMMARY_TAIL = ["status", "t_end", "A_final", "A_inf", "A_inf_err", "A_inf_flag", "t_half",
+                "P_max", "t_P_max", "wall_s", "dir", "message"]
+
+
+def write_atomic(path, text):
+    """Write ``text`` to ``path`` through a temporary file beside it (unique per process)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+class CaseDirectory(RunDirectory):
+    """A sweep case: a run directory plus ``case.json``."""
+
+    INFO = "case.json"
+
+    @property
+    def info_path(self):
+        return self.path / self.INFO
+
+    def info(self):
+        """case.json as a dict ({} when absent or unreadable)."""
+        try:
+            return json.loads(self.info_path.read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def write_info(self, record):
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.info_path, json.dumps(record, indent=1))
+
+    def clear_info(self):
+        self.info_path.unlink(missing_ok=True)
+
+    def case_status(self):
+        """done, failed, unstable, interrupted, running or pending, and a message."""
+        info = self.info()
+        run_status = self.status()
+        if info.get("status") == "failed":
+            return "failed", info.get("message", "")
+        if run_status in ("done", "unstable", "interrupted", "running"):
+            msg = self.stop_reason() if run_status in ("unstable", "interrupted") else ""
+            return run_status, msg
+        if info.get("status") == "running":
+            return "running", ""
+        return "pending", ""
+
+    def scene_t_end(self):
+        """time.t_end of the case's scene.toml, or None when it cannot be read."""
+        try:
+            return float(self.read_scene()["time"]["t_end"])
+        except (OSError, ValueError, KeyError, InputError):
+            return None
+
+
+class SweepDirectory:
+    """The files of one sweep's output directory."""
+
+    DEFINITION = "sweep.toml"
+    CASES = "cases"
+    SUMMARY = "summary.csv"
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    @property
+    def definition(self):
+        return self.path / self.DEFINITION
+
+    @property
+    def summary_path(self):
+        return self.path / self.SUMMARY
+
+    def case(self, case_id):
+        return CaseDirectory(self.path / self.CASES / case_id)
+
+    def case_relative(self, case_id):
+        """The case's directory relative to the sweep's (the summary's ``dir`` column)."""
+        return str(Path(self.CASES) / case_id)
+
+    def write_definition(self, text):
+        (self.path / self.CASES).mkdir(parents=True, exist_ok=True)
+        write_atomic(self.definition, text)
+
+    def write_summary(self, rows, varied):
+        """Rewrite summary.csv (atomically) from rows {column: text}."""
+        columns = ["case", *varied, *SUMMARY_TAIL]
+        tmp = self.summary_path.with_name(f".summary.{os.getpid()}.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=columns)
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, self.summary_path)
+
+    @classmethod
+    def holds_summary(cls, path):
+        return (Path(path) / cls.SUMMARY).is_file()
+
+    @classmethod
+    def read_summary(cls, source):
+        """(rows, varied keys) of a summary.csv (or of the sweep directory holding it)."""
+        path = Path(source)
+        path = path / cls.SUMMARY if path.is_dir() else path
+        if not path.is_file():
+            raise InputError(f"{source}: no {cls.SUMMARY} (not a sweep directory)")
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            rows, cols = list(reader), reader.fieldnames or []
+        if "case" not in cols or "status" not in cols:
+            raise InputError(f"{path}: needs the columns case ... status")
+        return rows, cols[cols.index("case") + 1:cols.index("status")]

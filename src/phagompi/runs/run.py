@@ -1,0 +1,191 @@
+"""A run: scene -> A_full reference -> simulation -> outputs in one run directory.
+
+Outputs in ``OUT`` (default ``out/<scene name>``), named and formatted by
+:class:`~phagompi.io.rundir.RunDirectory`: the resolved scene (loadable again), the
+observables (one row per output time, flushed per row), the log, the status word, the
+checkpoints and, with ``output.snapshot_every``, the snapshots and their XDMF index.
+An ``OUT`` that already holds a run is refused unless ``overwrite``.
+Exit status: 0 done, 2 bad input or unusable checkpoint, 3 unstable, 4 stopped by a signal
+after writing a checkpoint (resume with ``phagompi resume OUT``).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from mpi4py import MPI
+
+from phagompi import __version__
+from phagompi.core.timesteppers import SCHEMES, make_integrator
+from phagompi.io.rundir import RunDirectory
+from phagompi.io.snapshots import SnapshotWriter
+from phagompi.physics.observables import Observables
+from phagompi.runs.outputs import Checkpointer, Progress, a_text
+from phagompi.runs.reference import a_full
+from phagompi.setup.build import build
+from phagompi.setup.preflight import preflight
+from phagompi.setup.scene import load_scene, to_toml
+from phagompi.simulation.callbacks import add_standard_callbacks
+from phagompi.simulation.loop import Interrupted, Simulation, Unstable
+from phagompi.simulation.schedules import Schedule, stride
+from phagompi.simulation.signals import SignalFlag
+
+EXIT_UNSTABLE = 3
+EXIT_INTERRUPTED = 4
+
+
+def default_out(scene):
+    """Where a run goes without ``--out``: ``out/<scene name>``."""
+    return Path("out") / scene["name"]
+
+
+def _rounded(values):
+    return "[" + ", ".join(f"{v:.4g}" for v in values) + "]"
+
+
+def describe_scene(scene):
+    """The scene in a few lines: model, cell, time, each particle, the substrate."""
+    m, c = scene["model"], scene["cell"]
+    lines = [f"scene {scene['name']} ({scene['origin']}): {scene['description']}",
+             f"  model: alpha {m['alpha']:g}, beta {m['beta']:g}, kappa {m['kappa']:g}, lambda "
+             f"{m['lambda']:g}, tau {m['tau']:g}, mu {m['mu']:g}, D_rho {m['D_rho']:g}, D_p {m['D_p']:g}"
+             f"{', surface-tension correction' if m['surface_tension_correction'] else ''}",
+             f"  cell: radius {c['radius']:g} um; time: t_end {scene['time']['t_end']:g} s, "
+             f"dt {scene['time']['dt']:g} s, scheme {scene['time']['scheme']}"]
+    for i, p in enumerate(scene["particles"]):
+        geo = (f"semi-axes {_rounded(p['semi_axes'])}" if p["shape"] == "spheroid" else
+               f"radius {p['radius']:g}" + (f", length {p['length']:g}"
+                                            if p["shape"] == "spherocylinder" else ""))
+        where = (f"centre {_rounded(p['center'])}" if p["center"] is not None else
+                 f"touching at theta {p['theta']:g} deg, {p['contact']} first")
+        lines.append(f"  particle {i}: {p['shape']} {geo}, {where}, kappa {p['kappa']:g}, "
+                     f"beta {p['beta']:g}" + (f", presented at t = {p['appear_time']:g} s"
+                                                if p["appear_time"] > 0 else ""))
+    if scene["substrate"]["enabled"]:
+        s = scene["substrate"]
+        lines.append(f"  substrate: surface at z = {s['height']:g} um, kappa {s['kappa']:g}, "
+                     f"beta {s['beta']:g}")
+    return "\n".join(lines)
+
+
+def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
+    """A new run in ``out`` (``phagompi run``); returns the exit status."""
+    comm = MPI.COMM_WORLD if comm is None else comm
+    scene = load_scene(source, overrides)          # validation before any heavy work
+    preflight(scene, comm)                         # box, overlaps, time, memory: still no work
+    rundir = RunDirectory(out or default_out(scene)).prepare(comm, overwrite)
+    log = rundir.logger(comm)
+    log(f"phagompi {__version__}, {comm.Get_size()} rank(s)")
+    log(describe_scene(scene))
+    full = {}
+    if scene["numerics"]["reference"] == "auto":
+        for i in range(len(scene["particles"])):
+            full[i] = a_full(scene, i, comm, log=log)["A_full"]
+    problem = build(scene, comm=comm, log=log)
+    log(problem.grid.describe())
+    rundir.write_scene(to_toml(scene), comm)
+    return execute(problem, rundir, full, log)
+
+
+def integrator_for(problem):
+    """The scene's time integrator (time.scheme, dt, tol) for the problem's linear part."""
+    t = problem.scene["time"]
+    return make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
+                           tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
+
+
+def check_schedules(scene):
+    """Refuse, before any heavy work, a fixed-dt run whose t_end or output intervals are not
+    multiples of time.dt (one line naming the key)."""
+    t, o = scene["time"], scene["output"]
+    if SCHEMES[t["scheme"]].adaptive:
+        return
+    stride(t["t_end"], t["dt"], "time.t_end")
+    for key, every in (("time.output_every", t["output_every"]),
+                       ("time.progress_every", t["progress_every"]),
+                       ("output.snapshot_every", o["snapshot_every"]),
+                       ("output.checkpoint_every", o["checkpoint_every"])):
+        if every > 0:
+            stride(every, t["dt"], key)
+
+
+def make_simulation(problem, rundir, full, log, header=None, signals=None):
+    """The Simulation of a run in ``rundir``, every output attached as a callback.
+
+    The integrator is the scene's ``time.scheme``; the callbacks, in order: the finite check,
+    the observables (``time.output_every``, with the rho-range check), progress lines
+    (``time.progress_every``), snapshots (``output.snapshot_every``, from t = 0), checkpoints
+    (``output.checkpoint_every``, ``output.checkpoint_wall``, at the end and on a signal) and the
+    presentation of particles.  ``header``: the checkpoint a resume starts from."""
+    rundir = RunDirectory(rundir)
+    comm = problem.grid.comm
+    scene = problem.scene
+    t, o = scene["time"], scene["output"]
+    check_schedules(scene)
+    integ = integrator_for(problem)
+    start = {}
+    if header is not None:
+        start = dict(t0=float(header["t"]), step0=int(header["step"]))
+        if "dt_next" in header and integ.adaptive:
+            integ.dt_next = float(header["dt_next"])
+    sim = Simulation(problem, integ, t["t_end"], log=log, signals=signals, **start)
+    obs = Observables(problem, full)
+    keep_rows = int(header["observables_rows"]) if header is not None else None
+    output = add_standard_callbacks(sim, t["output_every"], obs, rows_kept=keep_rows or 0)
+    sim.add_callback(Schedule.time(t["progress_every"], key="time.progress_every", land=False),
+                     Progress(output), name="progress", final=True)
+    snapshots = None
+    if o["snapshot_every"] > 0:
+        snapshots = SnapshotWriter(rundir, problem, o["snapshot_every"])
+        snapshots.resume(int(header.get("snapshots", 0)) if header is not None else 0)
+        sim.add_callback(Schedule.time(o["snapshot_every"], key="output.snapshot_every"),
+                         snapshots, name="snapshots", initial=True)
+    ckpt = Checkpointer(rundir, o["checkpoint_keep"], full, output, snapshots)
+    every = o["checkpoint_every"]
+    sim.add_callback(Schedule.time(every, key="output.checkpoint_every") if every > 0 else None,
+                     ckpt, name="output.checkpoint_every", final=True, on_signal=True)
+    if o["checkpoint_wall"] > 0:
+        sim.add_callback(Schedule.wall(o["checkpoint_wall"], key="output.checkpoint_wall"), ckpt,
+                         name="wall-clock interval")
+    output.writers.append(rundir.observables_writer(obs.columns + ["step"], comm,
+                                                    keep_rows=keep_rows))
+    return sim
+
+
+def execute(problem, rundir, full, log, header=None):
+    """Run a built problem into ``rundir`` to time.t_end (from ``header``'s checkpoint on a
+    resume), keeping run.status; returns the exit status."""
+    rundir = RunDirectory(rundir)
+    t = problem.scene["time"]
+    t0 = float(header["t"]) if header is not None else 0.0
+    if t0 >= t["t_end"] - 1e-9 * max(1.0, t["t_end"]):
+        log(f"nothing to do: the run is at t = {t0:g} s, time.t_end = {t['t_end']:g} s")
+        return 0
+    comm = problem.grid.comm
+    flag = SignalFlag().install()
+    try:
+        sim = make_simulation(problem, rundir, full, log, header, signals=flag)
+        wall0 = time.perf_counter()
+        rundir.set_status("running", comm)
+        sim.run()
+    except Unstable as exc:
+        log.stop(f"stopped: {exc}")
+        rundir.set_status("unstable", comm)
+        return EXIT_UNSTABLE
+    except Interrupted as exc:
+        log.stop(f"{exc}; resume with: phagompi resume {rundir}")
+        rundir.set_status("interrupted", comm)
+        return EXIT_INTERRUPTED
+    finally:
+        flag.restore()
+    rundir.set_status("done", comm)
+    wall = time.perf_counter() - wall0
+    rows = sim.callback("observables").rows
+    last = rows[-1] if rows else {"t": sim.t, "A": float("nan"), "P": float("nan"),
+                                  "volume": float("nan"), "overlap": float("nan")}
+    log(f"done: t = {last['t']:g} s, {a_text(last)}, P = {last['P']:.4f}, volume "
+        f"{last['volume']:.1f} ({100 * (last['volume'] / problem.model.V0 - 1):+.2f} % of V0), "
+        f"{sim.step} steps, {sim.rhs_evaluations} RHS evaluations, {wall:.1f} s wall; "
+        f"observables in {rundir.observables_path}")
+    return 0
