@@ -90,13 +90,7 @@ def final_engulfment(t, A):
 
     # 3. tail fits over nested windows
     D = float(t[-1] - t_peak)
-    fits = []
-    for q in WINDOW_STARTS:
-        sel = t >= t_peak + q * D
-        if sel.sum() >= MIN_POINTS:
-            fit = _fit_exponential(t[sel], a[sel])
-            if fit is not None:
-                fits.append(fit)
+    fits = _tail_fits(t, a, t_peak, D)
     if not fits:
         details["reason"] = (f"tail after the inflection at t = {t_peak:.3g} s has "
                              f"{int((t >= t_peak).sum())} samples (< {MIN_POINTS}) or no fit")
@@ -129,6 +123,18 @@ def final_engulfment(t, A):
     details["reason"] = (f"fit A_inf - c exp(-t/T), T = {best['T']:.3g} s, over "
                          f"t >= {best['t0']:.3g} s")
     return value, err, "ok", details
+
+
+def _tail_fits(t, a, t_peak, D):
+    """The exponential fits of the tail over the nested windows t >= t_peak + q D."""
+    fits = []
+    for q in WINDOW_STARTS:
+        sel = t >= t_peak + q * D
+        if sel.sum() >= MIN_POINTS:
+            fit = _fit_exponential(t[sel], a[sel])
+            if fit is not None:
+                fits.append(fit)
+    return fits
 
 
 def _slope(t, a):

@@ -86,7 +86,7 @@ def run_labels(dirs, key=None):
         full = key if any(key in f for f in flats) else next(
             (k for f in flats for k in f if k.split(".")[-1] == key), None)
         if full is None:
-            raise InputError(f"--label {key}: no such key in the runs' scene.toml")
+            raise InputError(f"--label {key}: no such key in the runs' {RunDirectory.SCENE}")
         keys = [full]
     else:
         keys = differing_keys(scenes) if all(scenes) and len(dirs) > 1 else []
@@ -208,8 +208,8 @@ def _kinds_for(dirs, kind, reference):
     if any(list_snapshots(d) for d in dirs):
         kinds += ["snapshot", "section"]
     if not kinds:
-        raise InputError(f"{', '.join(map(str, dirs))}: nothing to plot (no observables.csv, "
-                         "summary.csv or snapshots)")
+        raise InputError(f"{', '.join(map(str, dirs))}: nothing to plot (no "
+                         f"{RunDirectory.OBSERVABLES}, {SweepDirectory.SUMMARY} or snapshots)")
     return kinds
 
 

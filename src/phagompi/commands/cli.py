@@ -38,7 +38,7 @@ def cmd_info(args):
 
 
 def cmd_bench_fft(args):
-    from phagompi.commands.bench import time_transforms
+    from phagompi.runs.bench import time_transforms
 
     rows = time_transforms(args.n, repeat=args.repeat, dtypes=args.dtype,
                            decompositions=args.decomposition)
@@ -52,7 +52,7 @@ def cmd_bench_fft(args):
 
 
 def cmd_bench_step(args):
-    from phagompi.commands.bench import time_steps
+    from phagompi.runs.bench import time_steps
 
     rows = time_steps(args.n, steps=args.steps, scheme=args.scheme, dtypes=args.dtype,
                       threads=args.threads, decomposition=args.decomposition)
@@ -81,7 +81,7 @@ def cmd_bench_step(args):
 def cmd_bench_checkpoint(args):
     import tempfile
 
-    from phagompi.commands.bench import time_checkpoint
+    from phagompi.runs.bench import time_checkpoint
 
     comm = MPI.COMM_WORLD
     d = comm.bcast(tempfile.mkdtemp(prefix="phagompi-bench-", dir=args.dir) if comm.Get_rank() == 0
@@ -151,6 +151,8 @@ THREADS_HELP = ("FFTW and numexpr threads per rank (= --set numerics.threads=T; 
 
 
 def build_parser():
+    from phagompi.setup.scene import RESUMABLE_TEXT
+
     p = argparse.ArgumentParser(prog="phagompi", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -204,7 +206,7 @@ def build_parser():
     rs = sub.add_parser("resume", help="continue a run from its newest valid checkpoint")
     rs.add_argument("directory")
     rs.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="time.t_end, time.progress_every, numerics.threads or output.* only")
+                    help=f"{RESUMABLE_TEXT} only")
     rs.add_argument("--checkpoint", default=None, help="a named checkpoint file instead")
     rs.add_argument("--threads", type=int, default=None, metavar="T", help=THREADS_HELP)
     rs.set_defaults(func=cmd_resume)

@@ -29,7 +29,7 @@ TOLERANCE = {"float64": 1e-10, "float32": 1e-4}
 
 
 def _problem(n, dtype, backend):
-    from phagompi.commands.bench import sphere_scene
+    from phagompi.runs.bench import sphere_scene
     from phagompi.setup.build import build
 
     return build(sphere_scene(n, "paper", dtype, backend))
@@ -67,7 +67,7 @@ def time_gpu_step(n, dtype, steps=20, dt=1e-3, repeat_floor=5):
     """ms per paper step on the GPU, its FFT floor, and the pool high-water mark (bytes)."""
     import cupy
 
-    from phagompi.commands.bench import count_transforms, time_each_step, transform_floor
+    from phagompi.runs.bench import count_transforms, time_each_step, transform_floor
     from phagompi.core.timesteppers import make_integrator
 
     pool = cupy.get_default_memory_pool()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
+from phagompi.io.sweepdir import SweepDirectory
 from phagompi.setup.sweep import SweepError, builtin_names, load_sweep
 
 
@@ -42,7 +43,8 @@ def add_parser(sub):
                    help="run only case I (0-based) on all ranks: one SLURM array task")
     s.add_argument("--dry-run", action="store_true", help="print the case table; run nothing")
     s.add_argument("--summary-only", action="store_true",
-                   help="rewrite OUT/summary.csv from the case directories; run nothing")
+                   help=f"rewrite OUT/{SweepDirectory.SUMMARY} from the case directories; run "
+                        "nothing")
     s.add_argument("--retry-failed", action="store_true",
                    help="run failed and unstable cases again from the start")
     s.set_defaults(func=cmd_sweep)

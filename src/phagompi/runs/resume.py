@@ -55,7 +55,7 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     return execute(problem, rundir, full, log, header=header)
 
 
-def resumed_scene(path, saved, overrides, own=None, own_path="scene.toml"):
+def resumed_scene(path, saved, overrides, own=None, own_path=RunDirectory.SCENE):
     """The checkpoint's scene with the allowed overrides; anything else refused.
 
     ``own`` is the run directory's resolved scene.toml: a checkpoint whose scene differs from

@@ -73,7 +73,7 @@ SECTIONS = {
         "lambda": ("num", None, 0.0, 1e4, "excluded-volume strength (default model.lambda)"),
     },
     "output": {
-        "observables": ("bool", True, None, None, "write observables.csv"),
+        "observables": ("bool", True, None, None, "retired: ignored (the observables are always written)"),
         "checkpoint_every": ("num", 25.0, 0.0, 1e7, "checkpoint interval, s of simulated time (0: off)"),
         "checkpoint_wall": ("num", 30.0, 0.0, 1e6, "checkpoint interval, minutes of wall time (0: off)"),
         "checkpoint_keep": ("int", 2, 1, 1000, "how many of the newest checkpoints to keep"),
