@@ -8,7 +8,7 @@ import time
 
 from mpi4py import MPI
 
-from phagompi.commands import plot, reduced, sweep
+from phagompi.commands import converge, plot, reduced, sweep
 from phagompi.core.backend import DTYPES
 from phagompi.core.comm import print0
 from phagompi.core.fft import DECOMPOSITIONS
@@ -217,7 +217,7 @@ def build_parser():
 
     sc = sub.add_parser("scenes", help="list the built-in scenes")
     sc.set_defaults(func=cmd_scenes)
-    for command in (plot, reduced, sweep):
+    for command in (plot, reduced, sweep, converge):
         command.add_parser(sub)
     return p
 

@@ -131,3 +131,52 @@ class SweepDirectory:
         if "case" not in cols or "status" not in cols:
             raise InputError(f"{path}: needs the columns case ... status")
         return rows, cols[cols.index("case") + 1:cols.index("status")]
+
+
+class ConvergenceDirectory:
+    """The files of a convergence study (``phagompi converge``): ``converge.json`` (the
+    definition: scene source, overrides, spacings), one run directory per spacing
+    (``dx<value>/``), ``converge.csv`` (the error table) and ``converge.png``."""
+
+    DEFINITION = "converge.json"
+    TABLE = "converge.csv"
+    FIGURE = "converge.png"
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    @property
+    def definition(self):
+        return self.path / self.DEFINITION
+
+    @property
+    def table_path(self):
+        return self.path / self.TABLE
+
+    @property
+    def figure_path(self):
+        return self.path / self.FIGURE
+
+    def case(self, dx):
+        return RunDirectory(self.path / f"dx{dx:.6g}")
+
+    def read_definition(self):
+        """The stored definition, or None when there is none yet."""
+        try:
+            return json.loads(self.definition.read_text())
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{self.definition}: unreadable ({exc})") from None
+
+    def write_definition(self, record):
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.definition, json.dumps(record, indent=1, sort_keys=True))
+
+    def write_table(self, rows, columns):
+        tmp = self.table_path.with_name(f".{self.TABLE}.{os.getpid()}.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=columns)
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, self.table_path)
