@@ -119,3 +119,17 @@ def test_the_study_on_two_ranks_matches_one_rank(tmp_path_factory):
             for k in ("max_diff_to_finest", "final_diff_to_finest"):
                 assert float(a[k]) == pytest.approx(float(b[k]), rel=1e-6, abs=1e-9)
     comm.Barrier()
+
+
+def test_estimates_that_do_not_scale_with_the_order_certify_nothing():
+    """Differences to the finest grid that shrink, but not as one power of dx (the pattern of
+    the demo with pixel-wise static fields), are flagged and certify no dx."""
+    t = np.linspace(0.0, 1.0, 3)
+    offsets = {h: 0.02 * h ** 2 for h in (0.8, 0.571, 0.4)}     # order 2 on the finest three
+    offsets[1.0] = 0.08                                          # 4x what order 2 predicts
+    r = study([(h, {"t": t, "A": t + c}) for h, c in offsets.items()], "A")
+    assert r["monotone"] and r["p"] == pytest.approx(2.0, rel=1e-6)
+    assert not r["consistent"] and coarsest_meeting(r, 1.0) is None
+    offsets[1.0] = 0.02                                          # the same, on the model
+    r = study([(h, {"t": t, "A": t + c}) for h, c in offsets.items()], "A")
+    assert r["consistent"] and coarsest_meeting(r, 0.0201) == 1.0

@@ -25,6 +25,7 @@ import math
 import numpy
 
 MIN_ORDER = 0.5        # an observed order below this is no asymptotic regime
+CONSISTENCY = 2.0      # each coarser grid's estimated error within this factor of C h^p
 
 
 def common_series(runs, quantity):
@@ -72,7 +73,9 @@ def study(runs, quantity):
     (descending), ``max_diff``/``final_diff`` (to the finest; 0 for the finest), ``order``
     (per successive triple; nan where unknown), ``p`` (the three finest, nan if unknown),
     ``monotone`` (the difference to the finest shrinks with every refinement), ``limit`` (Richardson Q_inf(t) or None),
-    ``err_max``/``err_final`` (to Q_inf; nan without a limit), ``t``."""
+    ``err_max``/``err_final`` (to Q_inf; nan without a limit), ``consistent`` (a limit, and
+    every grid's estimated error within a factor CONSISTENCY of what the order predicts from
+    the next finer grid's: err_i / err_{i+1} ~ (h_i / h_{i+1})^p), ``t``."""
     runs = sorted(runs, key=lambda r: -r[0])
     h = [float(r[0]) for r in runs]
     if len(h) < 2 or len(set(h)) < len(h):
@@ -90,15 +93,20 @@ def study(runs, quantity):
         limit = q[-1] + (q[-1] - q[-2]) / ((h[-2] / h[-1]) ** p - 1.0)
         err_max = [float(numpy.nanmax(numpy.abs(x - limit))) for x in q]
         err_final = [float(abs(x[-1] - limit[-1])) for x in q]
+    consistent = limit is not None and all(
+        1 / CONSISTENCY <= (err_max[i] / err_max[i + 1]) / (h[i] / h[i + 1]) ** p <= CONSISTENCY
+        for i in range(len(q) - 2)) and all(e > 0 for e in err_max)
     return {"quantity": quantity, "h": h, "t": t, "max_diff": max_diff, "final_diff": final_diff,
             "successive": succ, "order": order, "p": p, "monotone": monotone, "limit": limit,
-            "err_max": err_max, "err_final": err_final}
+            "err_max": err_max, "err_final": err_final, "consistent": consistent}
 
 
 def coarsest_meeting(result, tol):
     """The largest spacing whose estimated error (to the Richardson limit, max over t) is
-    <= tol, or None; None too when there is no limit (no order: no grid's error is known)."""
-    if result["limit"] is None:
+    <= tol, or None; None too when the estimate cannot be trusted: no limit (no order), the
+    difference to the finest grid not shrinking with each refinement, or estimated errors that
+    do not scale with the order (the grids are not in the asymptotic range)."""
+    if result["limit"] is None or not (result["monotone"] and result["consistent"]):
         return None
     ok = [h for h, e in zip(result["h"], result["err_max"]) if e <= tol]
     return max(ok) if ok else None

@@ -31,7 +31,7 @@ EXIT_FAILED = 1
 MAX_PLAUSIBLE_ORDER = 4.0    # the schemes here are of order 1 (pixel) to 2 (smooth) in dx
 QUANTITIES = ("A", "P")
 COLUMNS = ["quantity", "dx", "n", "max_diff_to_finest", "final_diff_to_finest", "order",
-           "est_err_max", "est_err_final", "monotone"]
+           "est_err_max", "est_err_final", "monotone", "consistent"]
 
 
 def spacings(scene, wanted):
@@ -169,7 +169,8 @@ def table_rows(res, grid):
                          "max_diff_to_finest": _g(r["max_diff"][i]),
                          "final_diff_to_finest": _g(r["final_diff"][i]), "order": _g(order),
                          "est_err_max": _g(r["err_max"][i]), "est_err_final": _g(r["err_final"][i]),
-                         "monotone": str(r["monotone"]).lower()})
+                         "monotone": str(r["monotone"]).lower(),
+                         "consistent": str(r["consistent"]).lower()})
     return rows
 
 
@@ -194,8 +195,16 @@ def report(cdir, grid, words, tol, plot):
         if math.isfinite(p) and p > MAX_PLAUSIBLE_ORDER:
             head += (f" (above {MAX_PLAUSIBLE_ORDER:g}: the coarse grids are likely not in the "
                      "asymptotic range; add a finer grid before citing the estimates)")
-        print(head + ("" if r["monotone"] else "; NOT monotone") + ("; error estimates are "
-              "Richardson's" if r["limit"] is not None else "; no error estimate"), flush=True)
+        if r["limit"] is None:
+            head += "; no error estimate"
+        elif r["monotone"] and r["consistent"]:
+            head += "; error estimates are Richardson's"
+        else:
+            head += ("; NOT in the asymptotic range (" + ("the difference to the finest grid "
+                     "does not shrink with each refinement" if not r["monotone"] else
+                     "the estimated errors do not scale as dx^p") + "): the estimates below are "
+                     "not an error bar, no dx is certified")
+        print(head, flush=True)
         print(f"{'dx':>10} {'grid':>14} {'max|d| to finest':>17} {'final |d|':>10} "
               f"{'order':>6} {'est. error max':>15} {'final':>10}   (order: this grid and the "
               "next two)", flush=True)
