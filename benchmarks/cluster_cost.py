@@ -378,7 +378,7 @@ class TransferMeter:
 def time_scheme(problem, scheme, steps, comm):
     """Per-step wall seconds (max over ranks) of ``steps`` steps of ``scheme`` after one
     warm-up step, and the counts of one step (transforms, reductions, transposes)."""
-    from phagompi.commands.bench import count_transforms
+    from phagompi.runs.bench import count_transforms
     from phagompi.core import comm as _comm
     from phagompi.core.timesteppers import make_integrator
     from phagompi.simulation.callbacks import nonfinite_fields
@@ -426,7 +426,7 @@ def time_scheme(problem, scheme, steps, comm):
 def bench_scene(n):
     """``phagompi bench step``'s scene (the built-in sphere at n^3, box 102.4 um) with a short
     relaxation of the static fields (set-up only: the step does the same work)."""
-    from phagompi.commands.bench import sphere_scene
+    from phagompi.runs.bench import sphere_scene
     from phagompi.setup.scene import load_scene
 
     return load_scene(sphere_scene(n, "adaptive"), ["model.static_relax_time=0.1"])
@@ -435,7 +435,7 @@ def bench_scene(n):
 def measure_steps(sizes, steps, schemes, out):
     from mpi4py import MPI
 
-    from phagompi.commands.bench import peak_rss_mb, reset_peak_rss
+    from phagompi.runs.bench import peak_rss_mb, reset_peak_rss
     from phagompi.core.grid import Grid
     from phagompi.setup.build import build
     from phagompi.setup.preflight import LIBRARY_BYTES, available_host_memory, estimate_memory
