@@ -1,6 +1,6 @@
 # phagompi: two commands from a bare Debian machine, or on a cluster with its modules loaded
 # (docs/setup.md, Clusters).
-#   make test   -- set up (once), then the serial tests and the MPI tests on 2 ranks
+#   make test   -- set up (once), then the lint (ruff), the serial tests and the MPI tests on 2 ranks
 #   make demo   -- set up (once), then the built-in demo scene on 2 ranks
 SHELL := /bin/bash
 VENV ?= .venv
@@ -19,7 +19,7 @@ export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
 endif
 
-.PHONY: setup test test-serial test-mpi test-mpi4 demo bench clean
+.PHONY: setup lint test test-serial test-mpi test-mpi4 demo bench clean
 
 setup: $(STAMP)
 
@@ -28,9 +28,14 @@ $(STAMP): pyproject.toml tools/setup.sh
 	touch $@
 
 test: setup
+	$(MAKE) --no-print-directory lint
 	$(MAKE) --no-print-directory test-serial
 	$(MAKE) --no-print-directory test-mpi
 	$(MAKE) --no-print-directory test-mpi4
+
+# the rules of pyproject.toml's [tool.ruff] (ruff comes with the test extras)
+lint: setup
+	$(VENV)/bin/ruff check .
 
 test-serial: setup
 	$(PY) -m pytest --with-mpi -q
@@ -52,4 +57,4 @@ bench: setup
 	$(VENV)/bin/phagompi bench fft --n 128
 
 clean:
-	rm -rf $(VENV) .pytest_cache src/*.egg-info
+	rm -rf $(VENV) .pytest_cache .ruff_cache src/*.egg-info

@@ -438,7 +438,8 @@ def measure_steps(sizes, steps, schemes, out):
     from phagompi.commands.bench import peak_rss_mb, reset_peak_rss
     from phagompi.core.grid import Grid
     from phagompi.setup.build import build
-    from phagompi.setup.preflight import LIBRARY_BYTES, available_host_memory, estimate_memory
+    from phagompi.setup.memory import LIBRARY_BYTES, estimate_memory
+    from phagompi.setup.memory_probes import available_host_memory
 
     comm = MPI.COMM_WORLD
     rows = []
@@ -756,7 +757,7 @@ def report(directory, out=print):
         p(f"{GPU['name']} at {eff:.0%} of peak: adaptive step {ba / 1e9:.1f} GB, {_ms(ta)} ms; "
           f"paper step {bp / 1e9:.1f} GB, {_ms(tp)} ms; one 400 s run {one / 60:.1f} min; "
           f"all runs {tot / 3600:.1f} h")
-    from phagompi.setup.preflight import estimate_memory
+    from phagompi.setup.memory import estimate_memory
     from phagompi.setup.scene import load_scene
     for n in (256, 512):
         gib = estimate_memory(load_scene(bench_scene(n), ["numerics.backend=cupy"]), 1) / 2 ** 30

@@ -17,7 +17,7 @@ import tempfile
 from mpi4py import MPI
 
 from phagompi.commands.run import run_scene
-from phagompi.setup.preflight import LIBRARY_BYTES, estimate_memory
+from phagompi.setup.memory import LIBRARY_BYTES, estimate_memory
 from phagompi.setup.scene import load_scene
 
 comm = MPI.COMM_WORLD

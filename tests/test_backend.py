@@ -158,7 +158,7 @@ def test_cupy_is_refused_on_more_than_one_rank(monkeypatch):
     fakecupy.install(monkeypatch)
 
     class TwoRanks:
-        def Get_size(self):
+        def Get_size(self):  # noqa: N802 (the mpi4py spelling)
             return 2
 
     with pytest.raises(ValueError, match="one rank"):

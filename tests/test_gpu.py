@@ -3,7 +3,6 @@
 The same comparisons as tests/test_backend.py makes on the fake CuPy, on the device itself;
 benchmarks/gpu_check.sh adds the 64^3 check and the timings."""
 
-import numpy as np
 import pytest
 
 cupy = pytest.importorskip("cupy")

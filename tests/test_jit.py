@@ -100,7 +100,7 @@ def test_fused_right_hand_side_is_bit_for_bit_the_unfused_one(scene, overrides, 
         st = pr.state
         for _ in range(3):
             st = integ.step(st, 0.0, pr.model.nonlinear).state
-        return [a.copy() for a in pr.model.nonlinear(st, 0.0)]
+        return [a.copy() for a in pr.model.nonlinear(st, 0.0).arrays]
 
     fused = trajectory()
     monkeypatch.setenv("PHAGOMPI_JIT", "0")

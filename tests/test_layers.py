@@ -3,11 +3,14 @@
 Each sub-package imports only from the layers below it:
 
     config < core.kernels < core < physics < setup < simulation < io < analysis, reduced
-    < commands, api
+    < runs < commands, api
 
 (``from phagompi import __version__`` is allowed everywhere; the package's ``__init__`` loads
-the API lazily.)  Imports are absolute, and a private name (``_x``) is used only in the module
-that defines it.
+the API lazily.)  Imports are absolute; a private name (``_x``) is used only in the module
+that defines it (a module defines ``_x`` by a def, a class, an assignment, an argument, or
+``self._x = ...``: storing ``obj._x`` into another object does not make it its own); only
+phagompi/config.py reads the environment.  Each rule has a test on the code and a test that
+it catches a synthetic module breaking it.
 """
 
 import ast
@@ -18,7 +21,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "phagompi"
 
 LAYERS = {"config": 0, "core.kernels": 1, "core": 2, "physics": 3, "setup": 4, "simulation": 5,
-          "io": 6, "analysis": 7, "reduced": 7, "commands": 8}
+          "io": 6, "analysis": 7, "reduced": 7, "runs": 8, "commands": 9}
 SAME_LAYER = {"api": "commands"}     # the Python API is the command layer's other face
 
 
@@ -44,12 +47,18 @@ MODULES = {module_name(p): p for p in sorted(SRC.rglob("*.py"))}
 TREES = {m: ast.parse(p.read_text(), str(p)) for m, p in MODULES.items()}
 
 
+def relative_imports(tree):
+    """Lines of the relative imports (``from . import x``) of a module."""
+    return [node.lineno for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.level > 0]
+
+
 def imports(tree):
-    """(line, imported module, [names]) of every phagompi import, also inside functions."""
+    """(line, imported module, [names]) of every absolute phagompi import, also inside
+    functions."""
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
-            assert node.level == 0, f"line {node.lineno}: relative import (use absolute imports)"
-            if node.module.split(".")[0] == "phagompi":
+            if node.level == 0 and node.module.split(".")[0] == "phagompi":
                 yield node.lineno, node.module, [a.name for a in node.names]
         elif isinstance(node, ast.Import):
             for a in node.names:
@@ -62,6 +71,23 @@ def test_every_module_is_in_a_layer():
     for m in MODULES:
         if m != "phagompi":
             layer_of(m)
+
+
+def test_a_module_outside_the_layers_is_caught():
+    with pytest.raises(AssertionError, match="in no layer"):
+        layer_of("phagompi.elsewhere.thing")
+    assert layer_of("phagompi.runs.run") == ("runs", 8)
+    assert layer_of("phagompi.api") == ("commands", 9)
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_imports_are_absolute(module):
+    assert not relative_imports(TREES[module]), f"{module}: relative imports (use absolute ones)"
+
+
+def test_the_rule_catches_a_relative_import():
+    assert relative_imports(ast.parse("from . import grid\nfrom .fft import Engine\n")) == [1, 2]
+    assert not relative_imports(ast.parse("from phagompi.core import grid\n"))
 
 
 def layering_violations(module, tree):
@@ -98,29 +124,38 @@ def test_the_rule_catches_upward_and_sideways_imports():
     assert check("phagompi.core.grid", "def f():\n    from phagompi.commands.run import run_scene\n")
     assert check("phagompi.core.kernels.jit", "from phagompi.core import grid\n")
     assert check("phagompi.analysis.plotting", "import phagompi.reduced.run\n")
+    assert check("phagompi.runs.run", "from phagompi.commands import cli\n")
+    assert check("phagompi.io.rundir", "from phagompi.runs import run\n")
     assert not check("phagompi.commands.run", "from phagompi.core.grid import Grid\n")
+    assert not check("phagompi.commands.run", "from phagompi.runs.run import run_scene\n")
+    assert not check("phagompi.runs.run", "from phagompi.analysis import extrapolate\n")
     assert not check("phagompi.io.checkpoint", "from phagompi import __version__, config\n")
 
 
+SELF = ("self", "cls")
+
+
 def _defined_private(tree):
-    """Private names a module defines: top-level and class names, functions, assignments and
-    ``self._x`` attributes."""
+    """Private names a module defines: top-level and class names, functions, assignments,
+    arguments and ``self._x`` (``cls._x``) attributes; ``obj._x = ...`` on another object
+    defines nothing."""
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             names.add(node.name)
         elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
             names.add(node.id)
-        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+        elif (isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)
+              and isinstance(node.value, ast.Name) and node.value.id in SELF):
             names.add(node.attr)
         elif isinstance(node, ast.arg):
             names.add(node.arg)
     return {n for n in names if n.startswith("_") and not n.startswith("__")}
 
 
-@pytest.mark.parametrize("module", sorted(MODULES))
-def test_no_private_names_of_other_modules(module):
-    tree = TREES[module]
+def private_violations(tree):
+    """The uses in a module (its ast) of private names it does not define: imported ones, and
+    attributes (read or stored) that are not its own."""
     own = _defined_private(tree)
     bad = []
     for line, target, names in imports(tree):
@@ -130,13 +165,46 @@ def test_no_private_names_of_other_modules(module):
         if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
                 and not node.attr.startswith("__") and node.attr not in own):
             bad.append(f"line {node.lineno}: {ast.unparse(node)} (defined in another module)")
+    return bad
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_private_names_of_other_modules(module):
+    bad = private_violations(TREES[module])
     assert not bad, f"{module} uses private names of other modules:\n" + "\n".join(bad)
+
+
+@pytest.mark.parametrize("text,caught", [
+    ("from phagompi.core.grid import _three\n", True),
+    ("def f(grid):\n    return grid._fft\n", True),
+    # the loophole: a store into another object's private attribute, then its use
+    ("def f(model):\n    model._loop = None\n    return model._loop\n", True),
+    ("def f(model):\n    model._loop = None\n", True),
+    # a module's own: self attributes, functions, arguments, module names
+    ("class A:\n    def __init__(self):\n        self._x = 1\n\n    def f(self):\n"
+     "        return self._x\n", False),
+    ("def _g(_h):\n    return _h\n\n\nclass B:\n    f = staticmethod(_g)\n", False),
+    ("from phagompi import __version__\nx = type('T', (), {}).__name__\n", False),
+])
+def test_the_rule_catches_private_names_of_other_modules(text, caught):
+    assert bool(private_violations(ast.parse(text))) == caught, text
+
+
+def environment_reads(tree):
+    """Lines of a module that read the environment (``os.environ``, ``os.getenv``)."""
+    return [node.lineno for node in ast.walk(tree)
+            if (isinstance(node, ast.Attribute) and node.attr in ("environ", "getenv"))
+            or (isinstance(node, ast.alias) and node.name in ("environ", "getenv"))]
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_only_config_reads_the_environment(module):
-    reads = [node.lineno for node in ast.walk(TREES[module])
-             if (isinstance(node, ast.Attribute) and node.attr in ("environ", "getenv"))
-             or (isinstance(node, ast.alias) and node.name in ("environ", "getenv"))]
+    reads = environment_reads(TREES[module])
     assert module == "phagompi.config" or not reads, \
         f"{module} reads the environment (lines {reads}); add a switch to phagompi/config.py"
+
+
+def test_the_rule_catches_an_environment_read():
+    assert environment_reads(ast.parse("import os\nx = os.environ.get('A')\n")) == [2]
+    assert environment_reads(ast.parse("from os import getenv\n")) == [1]
+    assert not environment_reads(ast.parse("import os\nx = os.path.join('a', 'b')\n"))

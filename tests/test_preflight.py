@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 import tracemalloc
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,7 +22,7 @@ from phagompi.core.backend import BackendError
 from phagompi.core.errors import InputError, ResourceError
 from phagompi.io.checkpoint import CheckpointError, list_checkpoints
 from phagompi.physics.geometry import Spherocylinder, Spheroid, unit
-from phagompi.setup import preflight as pf
+from phagompi.setup import memory as mem, memory_probes, preflight as pf
 from phagompi.setup.scene import SceneError, builtin_names, load_scene
 
 
@@ -105,7 +104,7 @@ def test_every_builtin_scene_passes_the_geometry_checks(name):
     pf.check_time(scene)
     pf.check_geometry(scene)
     pf.check_reference_fits(scene)
-    assert pf.estimate_memory(scene, 1) > 0
+    assert mem.estimate_memory(scene, 1) > 0
 
 
 def test_two_beads_one_grid_spacing_apart_are_accepted_half_a_spacing_deep_refused():
@@ -181,33 +180,33 @@ def test_a_grid_too_large_is_refused_with_the_estimate_and_a_hint(tmp_path_facto
 @pytest.mark.mpi
 def test_the_memory_limit_is_the_nodes_available_memory(monkeypatch):
     scene = load_scene("demo")
-    need = pf.estimate_memory(scene, MPI.COMM_WORLD.Get_size())
+    need = mem.estimate_memory(scene, MPI.COMM_WORLD.Get_size())
     node = MPI.COMM_WORLD.Split_type(MPI.COMM_TYPE_SHARED)
     local = node.Get_size()
     node.Free()
-    total = local * (need + pf.LIBRARY_BYTES)
-    monkeypatch.setattr(pf, "available_host_memory", lambda: total + 1)
-    assert pf.check_memory(scene, MPI.COMM_WORLD) == need
-    monkeypatch.setattr(pf, "available_host_memory", lambda: total - 1)
+    total = local * (need + mem.LIBRARY_BYTES)
+    monkeypatch.setattr(memory_probes, "available_host_memory", lambda: total + 1)
+    assert mem.check_memory(scene, MPI.COMM_WORLD) == need
+    monkeypatch.setattr(memory_probes, "available_host_memory", lambda: total - 1)
     with pytest.raises(ResourceError, match="available"):
-        pf.check_memory(scene, MPI.COMM_WORLD)
+        mem.check_memory(scene, MPI.COMM_WORLD)
 
 
 def test_float32_halves_the_estimate_and_ranks_share_it():
     s64, s32 = load_scene("sphere"), load_scene("sphere", ["numerics.dtype=float32"])
-    assert pf.estimate_memory(s32, 1) == pytest.approx(0.5 * pf.estimate_memory(s64, 1))
-    assert pf.estimate_memory(s64, 4) < 0.3 * pf.estimate_memory(s64, 1)
+    assert mem.estimate_memory(s32, 1) == pytest.approx(0.5 * mem.estimate_memory(s64, 1))
+    assert mem.estimate_memory(s64, 4) < 0.3 * mem.estimate_memory(s64, 1)
 
 
 def test_gpu_memory_is_checked_on_the_cupy_backend(monkeypatch):
     fake = fakecupy.install(monkeypatch)
     scene = load_scene("sphere", ["numerics.backend=cupy"])
-    need = pf.estimate_memory(scene, 1)
+    need = mem.estimate_memory(scene, 1)
     monkeypatch.setattr(fake.cuda.runtime, "FREE", need + 1)
-    assert pf.check_memory(scene, MPI.COMM_SELF) == need
+    assert mem.check_memory(scene, MPI.COMM_SELF) == need
     monkeypatch.setattr(fake.cuda.runtime, "FREE", need // 2)
     with pytest.raises(ResourceError, match="GPU memory"):
-        pf.check_memory(scene, MPI.COMM_SELF)
+        mem.check_memory(scene, MPI.COMM_SELF)
 
 
 def _traced_peak(overrides, out):
@@ -230,7 +229,7 @@ def test_the_estimate_counts_the_arrays_a_run_allocates(tmp_path, extra):
     _traced_peak(SMALL + ["time.t_end=0.1", "time.output_every=0.05"] + extra, tmp_path / "warm")
     big = ["grid.n=48", "cell.center=[19.2,19.2,16.2]"] + sets + extra
     peak = _traced_peak(big, tmp_path / "big")
-    est = pf.estimate_memory(load_scene("demo", big), 1)
+    est = mem.estimate_memory(load_scene("demo", big), 1)
     assert 0.85 <= est / peak <= 1.15, (est, peak)
 
 

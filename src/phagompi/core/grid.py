@@ -31,6 +31,8 @@ import numpy
 
 from phagompi import config
 from phagompi.core import comm as _comm
+from phagompi.core.backend import Backend, get_backend, real_and_complex, set_threads
+from phagompi.core.fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
 
 _LIVE = weakref.WeakSet()
 
@@ -50,9 +52,6 @@ def _destroy_engines(*engines):
     for fft in engines:
         if fft is not None and hasattr(fft, "destroy") and _comm.mpi_alive():
             fft.destroy()
-
-from phagompi.core.backend import Backend, get_backend, real_and_complex, set_threads
-from phagompi.core.fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
 
 DEALIAS_MODES = ("none", "2/3", "3/2")
 PLANNERS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT")
@@ -125,7 +124,8 @@ class Grid:
             raise ValueError(f"numerics.dealias = {dealias!r}: allowed values are {DEALIAS_MODES}")
         self.dealias = dealias
         if planner not in PLANNERS:
-            raise ValueError(f"numerics.fftw_planner = {planner!r}: allowed values are {PLANNERS}")
+            raise ValueError(f"Grid(planner={planner!r}): allowed values are {PLANNERS} (FFTW's "
+                             "planner effort; runs use FFTW_ESTIMATE, which no scene key changes)")
         self.threads = int(config.threads() if threads is None else threads)
         if self.threads < 1:
             raise ValueError(f"threads = {threads!r}: must be at least 1")

@@ -12,14 +12,14 @@ spectral arrays; it knows neither the geometry nor the biology.
 * ``adaptive`` -- ETDRK2 with an embedded ETD-Euler error estimate and step-size control to
   ``time.tol``.
 
-**A stiff global coupling, treated linearly implicitly.**  ``N`` may return, besides its arrays,
-a :class:`Coupling` (an :class:`Rhs` with ``.coupling`` set): a part ``-g w(u) e(u)`` of one
+**A stiff global coupling, treated linearly implicitly.**  ``N`` returns its arrays (a list) or
+an :class:`Rhs`: the arrays and a :class:`Coupling`, a part ``-g w(u) e(u)`` of one
 component, with ``e(u) = Int u - I0`` a global scalar.  Linearised, it is the rank-one operator
 ``-g w 1^T``, whose eigenvalue ``-g Int w`` (49/s for the volume constraint of an r_c 14 cell at
 mu 0.02) would cap an explicit step at about 0.04 s.  The integrators keep the rest explicit and
-solve the scalar ``e`` implicitly at each stage (one division; the integral of the update is
-known in closed form because the linear part preserves the mean of a component whose
-coefficient ``c`` is 0):
+solve the scalar ``e`` implicitly at each stage (one division, :meth:`Integrator.solve_excess`
+for every scheme; the integral of the update is known in closed form because the linear part
+preserves the mean of a component whose coefficient ``c`` is 0):
 
 * ``paper``: ``e' = (e + h S) / (1 + h g W)`` (linearly implicit Euler), ``S = Int N`` without
   the coupling, ``W = Int w``; then ``u' = E (u + h (N - g e' w))``.
@@ -28,18 +28,27 @@ coefficient ``c`` is 0):
   explicit ``e`` in ``N(u)``: second order, A-stable in the coupled mode, and the steady
   states of the PDE stay fixed points.
 
+The coupled component's update texts are its plain ones with each right-hand side ``n``
+replaced by ``(n - g e w)`` (:func:`coupled`), plus the ETDRK2 corrector's implicit term.
+
 One interface for all: ``integrator.step(state, t, N, dt=None)`` returns a :class:`StepResult`
 ``(state, error, accepted)``.  A fixed-step scheme always accepts (``error`` is nan: it makes no
 estimate); the adaptive one returns the old state when it rejects the step and proposes the
-next step size in ``dt_next`` either way.  A scheme is a class with its stages written as fused
+next step size in ``dt_next`` either way; the error of a step is the ``norm`` it is given
+(default :func:`relative_rms`).  A scheme is a class with its stages written as fused
 element-wise update texts (``STAGE``, ``CORRECT``, ...), evaluated by ``grid.backend.evaluate``
 (a numba loop, numexpr or a CUDA kernel), and ``_make(z)``, the factors of ``z = L dt`` it
-needs; :meth:`Integrator.set_dt` caches them for the last few step sizes.
+needs; :meth:`Integrator.set_dt` caches them for the last few step sizes.  ``arrays``: the
+spectral arrays a step holds at its peak per state component (state, stages, right-hand
+sides) and the real spectral-shaped factors per linear coefficient (what the memory estimate
+counts).
 """
 
 from __future__ import annotations
 
 import math
+import re
+from dataclasses import dataclass
 from typing import NamedTuple
 
 
@@ -76,17 +85,40 @@ class Coupling(NamedTuple):
     weight: float
 
 
-class Rhs(list):
+@dataclass
+class Rhs:
     """The spectral arrays of ``N(u)``, with the :class:`Coupling` that they leave out (or None)."""
 
-    def __init__(self, arrays, coupling=None):
-        super().__init__(arrays)
-        self.coupling = coupling
+    arrays: list
+    coupling: Coupling | None = None
 
 
-def coupling_of(n):
-    """The :class:`Coupling` of a right-hand side, or None (a plain list has none)."""
-    return getattr(n, "coupling", None)
+def as_rhs(n):
+    """An :class:`Rhs` from what ``N`` returned (a list of arrays has no coupling)."""
+    if isinstance(n, Rhs):
+        return n
+    if isinstance(n, (list, tuple)):
+        return Rhs(list(n))
+    raise TypeError(f"a right-hand side is a list of arrays or an Rhs, not {type(n).__name__}")
+
+
+def coupled(text, **parts):
+    """``text`` with each right-hand side name ``n`` of ``parts`` (n -> (gain, w)) replaced by
+    ``(n - gain * w)``: the update of the coupled component."""
+    for name, (gain, w) in parts.items():
+        text = re.sub(rf"\b{name}\b", f"({name} - {gain} * {w})", text)
+    return text
+
+
+def relative_rms(grid, differences, state):
+    """The default error of an adaptive step: ``max_i RMS(E_i) / RMS(state[0])`` over the
+    differences ``E_i`` of the embedded solutions (an iterable, read once; RMS over the box, by
+    Parseval)."""
+    err2 = 0.0
+    for diff in differences:
+        err2 = max(err2, grid.spectral_sum_squares(diff))
+    scale = max(grid.spectral_sum_squares(state[0]), 1e-300)
+    return (err2 / scale) ** 0.5
 
 
 FACTOR_CACHE = 4   # step sizes whose factors are kept (an adaptive run revisits a few)
@@ -102,6 +134,7 @@ class Integrator:
     order = 1
     stages = 1
     adaptive = False
+    arrays = (2, 1)     # (spectral arrays per component, factors per linear coefficient)
 
     def __init__(self, grid, linear, dt):
         self.grid, self.xp = grid, grid.xp
@@ -127,11 +160,19 @@ class Integrator:
     def _make(self, z):
         return (self.xp.exp(z),)
 
-    def _check_coupled(self, i):
-        """The scalar solves use that the linear part keeps the mean of component i."""
-        if self.linear[i][1] != 0:
-            raise ValueError(f"a coupling on component {i} needs a linear part without decay "
-                             f"(c = {self.linear[i][1]:g})")
+    def solve_excess(self, c0, c1=None):
+        """The coupling's excess e' = Int u' - I0 after a step of ``dt``, solved implicitly:
+        linearly implicit Euler from ``c0`` (the coupling at the start), or with ``c1`` (at the
+        predictor) the trapezoidal rule.  Both use that the linear part keeps the mean of the
+        coupled component."""
+        if self.linear[c0.index][1] != 0:
+            raise ValueError(f"a coupling on component {c0.index} needs a linear part without "
+                             f"decay (c = {self.linear[c0.index][1]:g})")
+        dt, g = self.dt, c0.gain
+        if c1 is None:
+            return (c0.excess + dt * c0.source) / (1.0 + dt * g * c0.weight)
+        return ((c0.excess + 0.5 * dt * (c0.source - g * c0.weight * c0.excess + c1.source))
+                / (1.0 + 0.5 * dt * g * c1.weight))
 
     def factors(self, i):
         return self._factors[self.linear[i]]
@@ -151,16 +192,15 @@ class PaperScheme(Integrator):
 
     name = "paper"
     UPDATE = "E * (u + dt * nu)"
-    UPDATE_COUPLED = "E * (u + dt * (nu - g1 * w))"
+    UPDATE_COUPLED = coupled(UPDATE, nu=("g1", "w"))
 
     def _advance(self, state, t, nonlinear):
-        n = nonlinear(state, t)
-        ev, dt, c = self.grid.backend.evaluate, self.dt, coupling_of(n)
+        n = as_rhs(nonlinear(state, t))
+        ev, dt, c = self.grid.backend.evaluate, self.dt, n.coupling
         if c is not None:
-            self._check_coupled(c.index)
-            e1 = (c.excess + dt * c.source) / (1.0 + dt * c.gain * c.weight)
+            e1 = self.solve_excess(c)
         out = []
-        for i, (u, nu) in enumerate(zip(state, n)):
+        for i, (u, nu) in enumerate(zip(state, n.arrays)):
             v = {"E": self.factors(i)[0], "u": u, "dt": dt, "nu": nu}
             if c is not None and i == c.index:
                 v.update(g1=c.gain * e1, w=c.w)
@@ -181,11 +221,14 @@ class ETDRK2(Integrator):
     name = "etdrk2"
     order = 2
     stages = 2
+    arrays = (4, 3)
     STAGE = "e * u + dt * phi1 * nu"
-    CORRECT = "ai + dt * phi2 * (n1i - n0i)"
-    STAGE_COUPLED = "e * u + dt * phi1 * (nu - gs * w0)"
-    CORRECT_COUPLED = ("ai + dt * phi2 * ((n1i - g1 * w1) - (n0i - g0 * w0))"
-                       " + dt * phi1 * (gs - g0) * w0")
+    ERROR = "dt * phi2 * (n1i - n0i)"    # the corrector's increment (the adaptive error)
+    CORRECT = "ai + " + ERROR
+    STAGE_COUPLED = coupled(STAGE, nu=("gs", "w0"))
+    # the implicit predictor's share: dt phi1 (g e* - g e) w0
+    ERROR_COUPLED = coupled(ERROR, n1i=("g1", "w1"), n0i=("g0", "w0")) + " + dt * phi1 * (gs - g0) * w0"
+    CORRECT_COUPLED = "ai + " + ERROR_COUPLED
 
     def _make(self, z):
         phi1, phi2 = _phi_functions(self.xp, z)
@@ -195,13 +238,12 @@ class ETDRK2(Integrator):
         """(a, N(u), N(a), the coupling's scalars or None): the predictor and both right-hand
         sides."""
         dt, ev = self.dt, self.grid.backend.evaluate
-        n0 = nonlinear(state, t)
-        c0 = coupling_of(n0)
+        n0 = as_rhs(nonlinear(state, t))
+        c0 = n0.coupling
         if c0 is not None:
-            self._check_coupled(c0.index)
-            e_star = (c0.excess + dt * c0.source) / (1.0 + dt * c0.gain * c0.weight)
+            e_star = self.solve_excess(c0)
         a = []
-        for i, (u, nu) in enumerate(zip(state, n0)):
+        for i, (u, nu) in enumerate(zip(state, n0.arrays)):
             e, phi1, _ = self.factors(i)
             v = {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}
             if c0 is not None and i == c0.index:
@@ -209,16 +251,15 @@ class ETDRK2(Integrator):
                 a.append(ev(self.STAGE_COUPLED, v))
             else:
                 a.append(ev(self.STAGE, v))
-        n1 = nonlinear(a, t + dt)
+        n1 = as_rhs(nonlinear(a, t + dt))
         scalars = None
         if c0 is not None:
-            c1 = coupling_of(n1)
+            c1 = n1.coupling
             g = c0.gain
-            e_new = ((c0.excess + 0.5 * dt * (c0.source - g * c0.weight * c0.excess + c1.source))
-                     / (1.0 + 0.5 * dt * g * c1.weight))
+            e_new = self.solve_excess(c0, c1)
             scalars = {"index": c0.index, "g0": g * c0.excess, "gs": g * e_star,
                        "g1": g * e_new, "w0": c0.w, "w1": c1.w}
-        return a, n0, n1, scalars
+        return a, n0.arrays, n1.arrays, scalars
 
     def _correct_vars(self, i, ai, n0i, n1i, scalars):
         """(update text, variables) of the corrector of component i."""
@@ -243,20 +284,20 @@ class AdaptiveETDRK2(ETDRK2):
     The difference of the two is ``E = dt phi2 (N(a) - N(u))`` (``ERROR``), available at no
     extra right-hand side; with a coupling, the difference of the corrector and the predictor
     (whose coupled mode is implicit Euler, so the estimate stays bounded where an explicit
-    Euler's would not).  The error of a step is ``max_i RMS(E_i) / RMS(rho)`` over the
-    fields (RMS over the box, by Parseval); a step is accepted when it is <= ``tol``.  The next
+    Euler's would not).  The error of a step is ``norm(grid, differences, state)`` of the
+    components' E_i (default :func:`relative_rms`, ``max_i RMS(E_i) / RMS(state[0])``); a
+    step is accepted when it is <= ``tol``.  The next
     step is ``dt * clip(0.9 (tol/err)^(1/2), 0.2, 1.5)`` (no growth right after a rejection),
     at most ``dt_max``.
     """
 
     name = "adaptive"
     adaptive = True
-    ERROR = "dt * phi2 * (n1i - n0i)"
-    # with a coupling: the corrector minus the predictor, whose coupled mode is implicit Euler
-    ERROR_COUPLED = ETDRK2.CORRECT_COUPLED.replace("ai + ", "", 1)
+    arrays = (6, 12)     # the factors of the last FACTOR_CACHE step sizes
 
-    def __init__(self, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8):
+    def __init__(self, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8, norm=None):
         self.tol, self.dt_max, self.dt_min = float(tol), float(dt_max), float(dt_min)
+        self.norm = relative_rms if norm is None else norm
         super().__init__(grid, linear, dt)
         self.accepted = self.rejected = 0
         self._just_rejected = False
@@ -264,16 +305,21 @@ class AdaptiveETDRK2(ETDRK2):
     def step(self, state, t, nonlinear, dt=None):
         """One trial step of ``dt`` (default ``dt_next``); sets ``dt_next`` from its error."""
         self.set_dt(self.dt_next if dt is None else dt)
-        dt, g, ev = self.dt, self.grid, self.grid.backend.evaluate
+        dt, ev = self.dt, self.grid.backend.evaluate
         a, n0, n1, sc = self._stages(state, t, nonlinear)
-        new, err2 = [], 0.0
-        for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1)):
-            text, v = self._correct_vars(i, ai, n0i, n1i, sc)
-            diff = ev(self.ERROR if text is self.CORRECT else self.ERROR_COUPLED, v)
-            err2 = max(err2, g.spectral_sum_squares(diff))
-            new.append(ev(text, v, out=n1i))
-        scale = max(g.spectral_sum_squares(state[0]), 1e-300)
-        err = (err2 / scale) ** 0.5
+        new = []
+
+        def differences():
+            # each E_i before its corrector overwrites n1i: one difference alive at a time
+            for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1)):
+                text, v = self._correct_vars(i, ai, n0i, n1i, sc)
+                yield ev(self.ERROR if text is self.CORRECT else self.ERROR_COUPLED, v)
+                new.append(ev(text, v, out=n1i))
+
+        pending = differences()
+        err = float(self.norm(self.grid, pending, state))
+        for _ in pending:             # a norm that stopped early: the correctors still run
+            pass
         ratio = err / self.tol
         fac = FAC_MAX if ratio == 0 else min(FAC_MAX, max(0.2, 0.9 * ratio ** -0.5))
         if ratio <= 1.0:
@@ -294,11 +340,13 @@ FAC_MAX = 1.5   # growth cap: near the explicit stability limit larger caps were
 SCHEMES = {"paper": PaperScheme, "etdrk2": ETDRK2, "adaptive": AdaptiveETDRK2}
 
 
-def make_integrator(name, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8):
+def make_integrator(name, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8, norm=None):
+    """The integrator ``name`` of :data:`SCHEMES`; ``tol``, ``dt_max``, ``dt_min`` and the
+    error ``norm`` (default :func:`relative_rms`) are the adaptive one's."""
     try:
         cls = SCHEMES[name]
     except KeyError:
         raise ValueError(f"time.scheme = {name!r}: allowed values are {', '.join(SCHEMES)}") from None
     if cls.adaptive:
-        return cls(grid, linear, dt, tol=tol, dt_max=dt_max, dt_min=dt_min)
+        return cls(grid, linear, dt, tol=tol, dt_max=dt_max, dt_min=dt_min, norm=norm)
     return cls(grid, linear, dt)

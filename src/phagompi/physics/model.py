@@ -14,12 +14,15 @@ so one particle gives eqs. (1)-(2) exactly.  The regularisation eps_b = projecto
 max|grad Phi_b| makes n_b vanish smoothly where grad Phi_b does, instead of carrying unit
 vectors of round-off noise far from the body.
 
-Each term is written once, in :mod:`phagompi.physics.terms`; this module sums the body fields
-the terms read, generates the texts of the active terms when the set of active bodies changes
-(:meth:`PhagocytosisModel.activate`), and evaluates them.  The linear parts (diffusion, and
--p/tau) are handed to the time integrator as constant coefficients;
-:meth:`PhagocytosisModel.nonlinear` returns the spectral coefficients of every other term.
-The model knows nothing of the integrator.
+Each term is written once, in :mod:`phagompi.physics.terms`, with the rule saying when it is
+on and the binding of the body fields it reads; when the set of active bodies changes
+(:meth:`PhagocytosisModel.activate`) this module applies those rules, generates the texts of
+the terms that are on, gives their names values (the bindings, and its :class:`WorkArrays`),
+and evaluates them.  The linear parts (diffusion, and -p/tau) are handed to the time
+integrator as constant coefficients; :meth:`PhagocytosisModel.nonlinear` returns the spectral
+coefficients of every other term, with the volume constraint's coupling when the integrator
+treats it implicitly.  :func:`held_arrays` counts the real arrays all this holds, for the
+memory estimate.  The model knows nothing of the integrator.
 
 Cost of one right-hand side (one particle with actin, the common case): 7 backward transforms
 (rho, the three components of grad rho, p) and 4 forward ones (the rho terms, the three actin
@@ -27,8 +30,8 @@ components), a fifth forward one for w = rho (1 - rho) with the implicit volume 
 (the default), plus 6 backward ones for the Hessian when the surface-tension correction is on;
 7 spectral passes to feed them (a copy of rho_hat and of each p_hat, because FFTW's
 complex-to-real transform destroys its input, and i k rho_hat per gradient component); one
-reduction (delta, or the three integrals of the implicit constraint); and the element-wise passes, each written into a work array that its
-forward transform may then destroy: one compiled loop for every term (engine numba), or
+reduction (delta, or the three integrals of the implicit constraint); and the element-wise
+passes, each written into a work array that its forward transform may then destroy: one compiled loop for every term (engine numba), or
 1 + (bodies with actin sources) + 3 passes (numexpr, CUDA: the rho terms, each s_b, the three
 actin components).  The work arrays are allocated once per set of active bodies.
 """
@@ -39,11 +42,18 @@ import logging
 from dataclasses import dataclass, field
 
 from phagompi.core.kernels import expressions, jit
-from phagompi.core.timesteppers import Coupling, Rhs
+from phagompi.core.timesteppers import Coupling, Rhs, relative_rms
 from phagompi.physics import terms
+from phagompi.physics.parameters import Parameters
 from phagompi.physics.static_fields import interface_width
 
+__all__ = ["Body", "Parameters", "PhagocytosisModel", "WorkArrays", "held_arrays"]
+
 _log = logging.getLogger("phagompi.kernels")
+
+#: how the integrator may treat the volume constraint (``numerics.constraint``)
+CONSTRAINTS = ("implicit", "explicit")
+
 
 @dataclass
 class Body:
@@ -63,38 +73,64 @@ class Body:
     actin_sink: bool = True     # False drops its -Phi^2 p (the reduced model's comparison run)
 
 
-@dataclass(frozen=True)
-class Parameters:
-    """Model coefficients (the paper's table 1 as defaults)."""
+def body_arrays(body, own_psi=False):
+    """Real arrays a body holds once the model has prepared it (:meth:`PhagocytosisModel.
+    add_body`): Phi (and Psi when ``own_psi``), grad Phi, and the normal of an actin source."""
+    return 1 + own_psi + 3 + (3 if body.beta > 0 and body.normal is None else 0)
 
-    alpha: float = 4.0
-    mu: float = 0.02
-    D_rho: float = 0.5
-    D_p: float = 0.2
-    tau: float = 10.0
-    surface_tension_correction: bool = False
-    projector_eps: float = 1e-3
-    constraint: str = "implicit"    # how the integrator treats delta's mu (Int rho - V0)
 
-    @classmethod
-    def from_scene(cls, m, numerics=None):
-        return cls(alpha=m["alpha"], mu=m["mu"], D_rho=m["D_rho"], D_p=m["D_p"], tau=m["tau"],
-                   surface_tension_correction=m["surface_tension_correction"],
-                   projector_eps=m["projector_eps"],
-                   constraint=(numerics or {}).get("constraint", "implicit"))
+class WorkArrays:
+    """The physical work arrays of one right-hand side, by what they hold: rho, grad rho, p
+    (empty without actin), a scratch array the forward transforms may destroy, and one more
+    per actin source beyond the first (each s_b of the separate passes: s_0 takes rho's)."""
+
+    def __init__(self, grid, evolve_actin, sources):
+        self.rho = grid.empty()
+        self.grad = tuple(grid.empty() for _ in range(3))
+        self.p = tuple(grid.empty() for _ in range(3)) if evolve_actin else ()
+        self.scratch = grid.empty()
+        self.extra = [grid.empty() for _ in range(max(0, sources - 1))]
+
+    @staticmethod
+    def count(evolve_actin, sources):
+        return 5 + 3 * evolve_actin + max(0, sources - 1)
+
+    def fits(self, evolve_actin, sources):
+        return len(self.p) == 3 * evolve_actin and len(self.extra) >= max(0, sources - 1)
+
+    def temporaries(self, sources):
+        """Where each s_b goes: rho's array (free once the rho terms are done), then the extras."""
+        return ([self.rho] + self.extra)[:sources]
+
+
+def held_arrays(params, bodies, evolve_actin, own_psi=0):
+    """Real arrays the model of ``bodies`` (all of them active, the peak) holds: the bodies'
+    fields (``own_psi`` of them with a Psi of their own), the bindings of the terms that are
+    on (:func:`terms.held_arrays`) and the work arrays.  What the memory estimate counts."""
+    setting = terms.Setting(params, evolve_actin, tuple(bodies))
+    sources = len(terms.ACTIN_SOURCE.selected(bodies)) if terms.ACTIN_SOURCE.is_on(setting) else 0
+    return (sum(body_arrays(b) for b in bodies) + own_psi + terms.held_arrays(setting)
+            + WorkArrays.count(evolve_actin, sources))
 
 
 class PhagocytosisModel:
     """Right-hand side of eqs. (1)-(2) on one grid, for a set of static bodies.
 
     State: the list of spectral arrays ``[rho_hat]`` or ``[rho_hat, px_hat, py_hat, pz_hat]``
-    (actin is not evolved when alpha and every beta vanish).  ``log``: where the one line
-    saying which engine evaluates the terms goes (default: the ``phagompi.kernels`` logger).
+    (actin is not evolved when alpha and every beta vanish).  ``constraint``: how the
+    integrator treats the volume constraint (``numerics.constraint``: ``"implicit"``, the
+    default, or ``"explicit"``).  ``log``: where the one line saying which engine evaluates
+    the terms goes (default: the ``phagompi.kernels`` logger).
     """
 
-    def __init__(self, grid, ops, params: Parameters, bodies, V0, log=None):
+    def __init__(self, grid, ops, params: Parameters, bodies, V0, constraint="implicit",
+                 log=None):
+        if constraint not in CONSTRAINTS:
+            raise ValueError(f"numerics.constraint = {constraint!r}: allowed values are "
+                             f"{', '.join(CONSTRAINTS)}")
         self.grid, self.ops, self.xp = grid, ops, grid.xp
         self.params = params
+        self.constraint = constraint
         self.bodies = list(bodies)
         self.V0 = float(V0)
         self.evolve_actin = params.alpha > 0 or any(b.beta > 0 for b in self.bodies)
@@ -112,6 +148,7 @@ class PhagocytosisModel:
         (log or (_log.info if asked else _log.warning))(
             line + ("; the right-hand side in one fused loop" if self._fuse else ""))
         self.active = []
+        self._work = None
         self.activate(0.0)
 
     # ---------------------------------------------------------------- set-up
@@ -121,6 +158,11 @@ class PhagocytosisModel:
         if self.evolve_actin:
             lin += [terms.linear_coefficients(self.params, "p")] * 3
         return lin
+
+    def error_norm(self, grid, differences, state):
+        """The adaptive integrator's error of a step: each field's RMS error relative to the
+        RMS of rho (:func:`~phagompi.core.timesteppers.relative_rms`)."""
+        return relative_rms(grid, differences, state)
 
     def _prepare_body(self, b):
         grid, xp = self.grid, self.xp
@@ -139,59 +181,32 @@ class PhagocytosisModel:
             raise ValueError("a body with beta > 0 cannot join a run that does not evolve actin")
 
     def activate(self, t):
-        """Switch on the bodies whose appear_time has come; rebuild the summed body fields and
-        the expressions of the active terms."""
+        """Switch on the bodies whose appear_time has come; bind the terms that are then on
+        (each by its own rule, :func:`terms.activate`) and generate their texts."""
         active = [b for b in self.bodies if b.appear_time <= t]
         if [id(b) for b in active] == [id(b) for b in self.active] and t > 0:
             return False
         self.active = active
-        adh = [b for b in active if b.kappa > 0]
-        adhesion = (tuple(sum(b.kappa * b.grad[i] for b in adh) for i in range(3))
-                    if adh else None)
-        exc = [b for b in active if b.lam > 0]
-        excluded = sum(b.lam * b.Phi ** 2 for b in exc) if exc else None
-        sinks = [b for b in active if b.actin_sink]
-        sink = sum(b.Phi ** 2 for b in sinks) if sinks and self.evolve_actin else None
-        src = [b for b in active if b.beta > 0]
-        self._sources = [(b.beta * b.Psi, b.normal) for b in src]
-        source_total = sum(c for c, _ in self._sources) if src else None
-
-        # the active terms, and the texts generated from them (once per activation)
-        rho_terms = ["double_well"]
-        if self.evolve_actin and self.params.alpha > 0:
-            rho_terms.append("actin_ratcheting")
-        if adhesion is not None:
-            rho_terms.append("adhesion")
-        if excluded is not None:
-            rho_terms.append("excluded_volume")
-        p_terms = (["actin_source"] if src else []) + (["actin_sink"] if sink is not None else [])
-        self.active_terms = rho_terms + (["surface_tension_correction"]
-                                         if self.params.surface_tension_correction else [])
-        self.active_terms += p_terms
-        self._rho_text = terms.rho_expression(rho_terms)
+        setting = terms.Setting(self.params, self.evolve_actin, tuple(active))
+        self.active_terms, bound, selected = terms.activate(setting)
+        sources = len(selected.get("actin_source", ()))
+        pointwise = [n for n in self.active_terms if not terms.TERMS[n].spectral]
+        self._rho_text = terms.rho_expression(
+            [n for n in pointwise if terms.TERMS[n].equation == "rho"])
         self._temps, self._actin_texts = ([], [None] * 3)
         if self.evolve_actin:
-            self._temps, self._actin_texts = terms.actin_expressions(p_terms, len(src))
+            self._temps, self._actin_texts = terms.actin_expressions(
+                [n for n in pointwise if terms.TERMS[n].equation == "p"], sources)
 
-        # the values of the names the texts read: the work arrays and the summed body fields
-        work = self._work()
-        v = {"alpha": self.params.alpha, "delta": 0.5, "rho": work[0]}
-        v.update(zip(("gx", "gy", "gz"), work[1:4]))
-        if self.evolve_actin:
-            v.update(zip(("px", "py", "pz"), work[4:7]))
-        if adhesion is not None:
-            v.update(zip(("ax", "ay", "az"), adhesion))
-        if excluded is not None:
-            v["lamPhi2"] = excluded
-        # rho's array is free once the rho terms are done: it takes the first s_b
-        s_out = [work[0]] + work[5 + 3 * self.evolve_actin:]
-        for b, (coef, n) in enumerate(self._sources):
-            v[f"betaPsi{b}"], v[f"s{b}"] = coef, s_out[b]
-            v.update(zip((f"n{b}x", f"n{b}y", f"n{b}z"), n))
-        if source_total is not None:
-            v["betaPsi"] = source_total
-        if sink is not None:
-            v["Phi2"] = sink
+        # the values of the names the texts read: the work arrays, the bound body fields
+        if self._work is None or not self._work.fits(self.evolve_actin, sources):
+            self._work = WorkArrays(self.grid, self.evolve_actin, sources)
+        work = self._work
+        v = {"alpha": self.params.alpha, "delta": 0.5, "rho": work.rho}
+        v.update(zip(("gx", "gy", "gz"), work.grad))
+        v.update(zip(("px", "py", "pz"), work.p))
+        v.update(bound)
+        v.update((name, s) for (name, _), s in zip(self._temps, work.temporaries(sources)))
         self._variables = v
         self._check_contract()
         self._loop = None
@@ -218,10 +233,6 @@ class PhagocytosisModel:
         out.update((n, e) for n, e in zip(("px", "py", "pz"), self._actin_texts) if e)
         return out
 
-    def rho_expression(self):
-        """The fused expression of every active element-wise rho term."""
-        return self._rho_text
-
     def volume_constraint(self, rho):
         """delta[rho] = 1/2 + mu (Int rho - V0)."""
         return 0.5 + self.params.mu * (self.grid.integral(rho) - self.V0)
@@ -232,7 +243,7 @@ class PhagocytosisModel:
         mu > 0): the right-hand side then holds the terms at delta = 1/2 and a
         :class:`~phagompi.core.timesteppers.Coupling` with the stiff rank-one rest
         -mu w (Int rho - V0), w = rho (1 - rho)."""
-        return self.params.constraint == "implicit" and self.params.mu > 0
+        return self.constraint == "implicit" and self.params.mu > 0
 
     def actin_source_and_sink(self, grad_rho, p):
         """The three components of -sum_b beta_b Psi_b P_b(grad rho) - (sum_b Phi_b^2) p
@@ -251,24 +262,17 @@ class PhagocytosisModel:
             v[name] = self.grid.backend.evaluate(text, v, out=s)
 
     # ---------------------------------------------------------------- right-hand side
-    def fields(self, state, buffers=None):
-        """Physical rho, grad rho and p (p is None without actin) of a spectral state."""
+    def fields(self, state, work=None):
+        """Physical rho, grad rho and p (p is None without actin) of a spectral state, into
+        ``work`` (:class:`WorkArrays`; new arrays where None)."""
         g = self.grid
-        if buffers is None:
-            buffers = [g.empty() for _ in range(4 + 3 * self.evolve_actin)]
-        rho = g.backward(state[0], buffers[0])
-        grad_rho = self.ops.gradient(state[0], out=tuple(buffers[1:4]))
-        p = ([g.backward(s, b) for s, b in zip(state[1:4], buffers[4:7])]
+        if work is None:
+            work = WorkArrays(g, self.evolve_actin, 0)
+        rho = g.backward(state[0], work.rho)
+        grad_rho = self.ops.gradient(state[0], out=work.grad)
+        p = ([g.backward(s, b) for s, b in zip(state[1:4], work.p)]
              if self.evolve_actin else None)
         return rho, grad_rho, p
-
-    def _work(self):
-        """The physical work arrays: rho, grad rho, p, a scratch one, one per extra source."""
-        need = 5 + 3 * self.evolve_actin + max(0, len(self._sources) - 1)
-        work = getattr(self, "_buffers", None)
-        if work is None or len(work) < need:
-            work = self._buffers = [self.grid.empty() for _ in range(need)]
-        return work
 
     def _fused(self, scratch, out):
         """Every element-wise term in one compiled loop (:class:`jit.FusedLoop`): the same
@@ -286,13 +290,14 @@ class PhagocytosisModel:
         return True
 
     def nonlinear(self, state, t):
-        """Spectral coefficients of every non-linear-constant term of eqs. (1)-(2).
+        """Spectral coefficients of every non-linear-constant term of eqs. (1)-(2): an
+        :class:`~phagompi.core.timesteppers.Rhs` (with the volume constraint's coupling when
+        it is implicit).
 
         Returns new arrays; the physical work arrays are reused from call to call."""
         g = self.grid
-        work = self._work()
-        rho, grad_rho, p = self.fields(state, work)
-        scratch = work[4 + 3 * self.evolve_actin]
+        rho, grad_rho, p = self.fields(state, self._work)
+        scratch = self._work.scratch
         v = self._variables
         out = [g.empty_spectral() for _ in state]
         if self.implicit_constraint:
@@ -301,15 +306,15 @@ class PhagocytosisModel:
             v["delta"] = 0.5
             w_hat = g.forward(g.backend.evaluate(terms.DOUBLE_WELL_WEIGHT, v, out=scratch),
                               overwrite_input=True)
-            out = Rhs(out)
         else:
             v["delta"] = self.volume_constraint(rho)
         if not (self._loop is not None and self._fused(scratch, out)):
             self._separate_passes(state, grad_rho, scratch, out)
+        coupling = None
         if self.implicit_constraint:
             integral, source, weight = g.spectral_integrals(state[0], out[0], w_hat)
-            out.coupling = Coupling(0, self.params.mu, w_hat, integral - self.V0, source, weight)
-        return out
+            coupling = Coupling(0, self.params.mu, w_hat, integral - self.V0, source, weight)
+        return Rhs(out, coupling)
 
     def _separate_passes(self, state, grad_rho, scratch, out):
         """The element-wise terms pass by pass (numexpr, CUDA, or where the fused loop does

@@ -19,6 +19,13 @@ component ``x``, ``y``, ``z`` of eq. (2).  The linear terms carry their constant
 instead (the integrator treats them exactly); the surface-tension correction, which needs the
 Hessian of rho, is computed spectrally by :func:`surface_tension_correction`.
 
+A term also says when it is on and what it is bound to: ``when`` (a condition on the
+parameters), ``bodies`` (the active bodies it sums over: it is on only while one of them is),
+and ``bind`` (the values of the body fields it reads, summed over those bodies), with
+``makes`` naming the arrays that binding allocates (the memory estimate counts them,
+:func:`held_arrays`) and ``borrows`` those it takes from the bodies as they are.
+:func:`activate` applies the rules of every term to a set of bodies.
+
 From the registry the model generates, once per set of active bodies, the texts that every
 engine evaluates (:func:`rho_expression`, :func:`actin_expressions`): the numexpr passes, the
 CuPy kernels and the fused numba loop all read the same texts, so they perform the same
@@ -35,6 +42,7 @@ from __future__ import annotations
 
 import string
 from dataclasses import dataclass, field
+from typing import Callable, NamedTuple
 
 from phagompi.core.kernels.expressions import fused_sum, variables as names_of
 
@@ -67,7 +75,13 @@ class Term:
     body, computed per element before the parts that read them.  ``reads``: the names of
     :data:`VARIABLES` it needs.  ``linear``: for a linear term with constant coefficients,
     the function of the parameters giving (D, c) of ``D Lap u - c u``; ``spectral``: computed
-    by its own function, not by an element-wise text."""
+    by its own function, not by an element-wise text.
+
+    Activation and binding: ``when(setting)`` (a :class:`Setting`) says whether the term is
+    on at all; ``bodies(body)`` selects the active bodies it sums over (None: a term of no
+    body; else the term is on only while it selects one); ``bind(bodies)`` gives the values
+    of the names in ``makes`` (arrays it allocates, summed over the selected bodies) and
+    ``borrows`` (the bodies' own arrays), templates expanded per selected body."""
 
     name: str
     equation: str
@@ -77,11 +91,20 @@ class Term:
     temporaries: tuple = ()
     linear: object = None
     spectral: bool = False
+    when: Callable = None
+    bodies: Callable = None
+    bind: Callable = None
+    makes: tuple = ()
+    borrows: tuple = ()
     variables: dict = field(init=False, compare=False, repr=False)
 
     def __post_init__(self):
         declared = {n: VARIABLES[n] for n in self.reads}        # KeyError: undeclared
         object.__setattr__(self, "variables", declared)
+        bound = set(self.makes) | set(self.borrows)
+        if not bound <= set(self.reads) or (self.bind is None) != (not bound):
+            raise ValueError(f"term {self.name}: binds {sorted(bound)}, reads "
+                             f"{sorted(self.reads)}, bind {'given' if self.bind else 'missing'}")
         local = {n for n, _ in self.temporaries}
         for text in self.parts + tuple(e for _, e in self.temporaries):
             used = set(names_of(expand(text, b=0, i="x")))
@@ -100,6 +123,44 @@ class Term:
             else:
                 out.append(expand(part, i=i))
         return out
+
+    def is_on(self, setting):
+        """Does this term apply to ``setting``, whose bodies are the active ones?"""
+        if self.when is not None and not self.when(setting):
+            return False
+        return self.bodies is None or any(self.bodies(b) for b in setting.bodies)
+
+    def selected(self, bodies):
+        """The bodies of ``bodies`` this term sums over (all of them for a term of no body)."""
+        return list(bodies) if self.bodies is None else [b for b in bodies if self.bodies(b)]
+
+    def bound_names(self, count, which=None):
+        """The names ``makes`` and ``borrows`` (``which``: one of them) stand for with
+        ``count`` selected bodies."""
+        return [expand(n, b=b, i=i) for n in (which if which is not None
+                                               else self.makes + self.borrows)
+                for b in (range(count) if "{b}" in n else (0,))
+                for i in (COMPONENTS if "{i}" in n else ("x",))]
+
+    def values(self, bodies):
+        """The values of the names it binds for the selected ``bodies`` (checked against its
+        declaration)."""
+        if self.bind is None:
+            return {}
+        got = self.bind(bodies)
+        want = self.bound_names(len(bodies))
+        if sorted(got) != sorted(want):
+            raise KeyError(f"term {self.name}: bind gives {sorted(got)}, declares {sorted(want)}")
+        return got
+
+
+class Setting(NamedTuple):
+    """What decides which terms are on: the parameters, whether actin evolves, the active
+    bodies (anything with the coefficients of :class:`~phagompi.physics.model.Body`)."""
+
+    params: object
+    evolve_actin: bool
+    bodies: tuple
 
 
 def expand(template, **values):
@@ -127,25 +188,31 @@ DOUBLE_WELL = Term(
 
 ACTIN_RATCHETING = Term(
     "actin_ratcheting", "rho", """-alpha p . grad rho: actin pushing the membrane outwards.""",
-    parts=("-alpha * (px * gx + py * gy + pz * gz)",), reads=("alpha", "p{i}", "g{i}"))
+    parts=("-alpha * (px * gx + py * gy + pz * gz)",), reads=("alpha", "p{i}", "g{i}"),
+    when=lambda s: s.evolve_actin and s.params.alpha > 0)
 
 ADHESION = Term(
     "adhesion", "rho", """-sum_b kappa_b grad Phi_b . grad rho: receptor-ligand adhesion.
 
     The kappa-weighted gradients of the active bodies are summed once per activation (a{i}).""",
-    parts=("-(ax * gx + ay * gy + az * gz)",), reads=("a{i}", "g{i}"))
+    parts=("-(ax * gx + ay * gy + az * gz)",), reads=("a{i}", "g{i}"),
+    bodies=lambda b: b.kappa > 0, makes=("a{i}",),
+    bind=lambda bs: {f"a{c}": sum(b.kappa * b.grad[i] for b in bs)
+                     for i, c in enumerate(COMPONENTS)})
 
 EXCLUDED_VOLUME = Term(
     "excluded_volume", "rho", """-rho sum_b lambda_b Phi_b^2: the cell kept out of the bodies.
 
     From the interaction energy lambda/2 Int rho^2 Phi^2; summed once per activation.""",
-    parts=("-rho * lamPhi2",), reads=("rho", "lamPhi2"))
+    parts=("-rho * lamPhi2",), reads=("rho", "lamPhi2"),
+    bodies=lambda b: b.lam > 0, makes=("lamPhi2",),
+    bind=lambda bs: {"lamPhi2": sum(b.lam * b.Phi ** 2 for b in bs)})
 
 SURFACE_TENSION_CORRECTION = Term(
     "surface_tension_correction", "rho", """+D_rho c |grad rho|, c = -div(grad rho / |grad rho|)
     (optional, ``model.surface_tension_correction``): removes the phase field's inherent
     surface tension.  Computed spectrally by :func:`surface_tension_correction`.""",
-    spectral=True)
+    spectral=True, when=lambda s: s.params.surface_tension_correction)
 
 #: not a term: the weight w = rho (1 - rho) of the volume constraint's stiff rank-one part
 #: -mu w (Int rho - V0) of the double well (for a scheme that treats delta implicitly)
@@ -166,7 +233,19 @@ ACTIN_SOURCE = Term(
     where grad Phi_b does (docs/model.md).""",
     temporaries=(("s{b}", "betaPsi{b} * (n{b}x * gx + n{b}y * gy + n{b}z * gz)"),),
     parts=("s{b} * n{b}{i}", "-betaPsi * g{i}"),
-    reads=("betaPsi{b}", "n{b}{i}", "g{i}", "betaPsi"))
+    reads=("betaPsi{b}", "n{b}{i}", "g{i}", "betaPsi"),
+    bodies=lambda b: b.beta > 0, makes=("betaPsi{b}", "betaPsi"), borrows=("n{b}{i}",),
+    bind=lambda bs: _source_values(bs))
+
+def _source_values(bodies):
+    """beta_b Psi_b and the normal n_b of each source, and the sum of the beta_b Psi_b."""
+    v = {}
+    for k, b in enumerate(bodies):
+        v[f"betaPsi{k}"] = b.beta * b.Psi
+        v.update(zip((f"n{k}x", f"n{k}y", f"n{k}z"), b.normal))
+    v["betaPsi"] = sum(v[f"betaPsi{k}"] for k in range(len(bodies)))
+    return v
+
 
 DEPOLYMERISATION = Term(
     "depolymerisation", "p", """-p / tau: actin turnover (linear, treated exactly).""",
@@ -177,7 +256,9 @@ ACTIN_SINK = Term(
 
     Bodies with ``actin_sink = False`` are left out of the sum (the reduced model's
     comparison run).""",
-    parts=("-Phi2 * p{i}",), reads=("Phi2", "p{i}"))
+    parts=("-Phi2 * p{i}",), reads=("Phi2", "p{i}"),
+    when=lambda s: s.evolve_actin, bodies=lambda b: b.actin_sink, makes=("Phi2",),
+    bind=lambda bs: {"Phi2": sum(b.Phi ** 2 for b in bs)})
 
 #: the registry, in the order of the paper's equations (and of summation)
 TERMS = {t.name: t for t in (RHO_DIFFUSION, DOUBLE_WELL, ACTIN_RATCHETING, ADHESION,
@@ -202,6 +283,26 @@ def _pointwise(names, equation):
     if wrong:
         raise ValueError(f"not element-wise terms of eq. for {equation}: {wrong}")
     return terms
+
+
+def activate(setting):
+    """(names of the non-linear terms on, in registry order; the values their bindings give;
+    the bodies each sums over, by name) for ``setting``."""
+    on, values, selected = [], {}, {}
+    for t in TERMS.values():
+        if t.linear is not None or not t.is_on(setting):
+            continue
+        bodies = t.selected(setting.bodies)
+        on.append(t.name)
+        values.update(t.values(bodies))
+        selected[t.name] = bodies
+    return on, values, selected
+
+
+def held_arrays(setting):
+    """Real arrays the bindings of the terms on in ``setting`` allocate (:attr:`Term.makes`)."""
+    return sum(len(t.bound_names(len(t.selected(setting.bodies)), t.makes))
+               for t in TERMS.values() if t.linear is None and t.is_on(setting))
 
 
 def rho_expression(names):

@@ -124,7 +124,7 @@ class ReducedModel:
         R_init = np.full(n1, self.p.R0) if R_init is None else np.asarray(R_init, float)
         events = []
         for i in range(3):
-            ev = (lambda t, R, i=i: self.range_violations(R)[i][1])
+            ev = (lambda t, R, i=i: self.range_violations(R)[i][1])  # noqa: E731
             ev.terminal = True
             ev.direction = -1
             events.append(ev)

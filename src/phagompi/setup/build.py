@@ -101,8 +101,8 @@ def build(scene, comm=None, grid=None, initial_rho=None, V0=None, static=None, l
             bodies.append(make_particle_body(scene, grid, ops, i, center, lambda e: rc, static))
     rho = tanh_sphere(grid, center, rc, m["D_rho"]) if initial_rho is None else initial_rho
     V0 = grid.integral(rho) if V0 is None else V0
-    model = PhagocytosisModel(grid, ops, Parameters.from_scene(m, scene["numerics"]), bodies, V0,
-                              log=log)
+    model = PhagocytosisModel(grid, ops, Parameters.from_scene(m), bodies, V0,
+                              constraint=scene["numerics"]["constraint"], log=log)
     if pending and not model.evolve_actin and any(scene["particles"][i]["beta"] > 0 for i in pending):
         raise SceneError("a particle with beta > 0 is presented later, but model.alpha = 0 and no "
                          "body present at t = 0 has beta > 0: set model.alpha > 0")

@@ -21,6 +21,7 @@ from phagompi.core.backend import BACKENDS, DTYPES
 from phagompi.core.fft import DECOMPOSITIONS
 from phagompi.core.grid import DEALIAS_MODES
 from phagompi.core.timesteppers import SCHEMES
+from phagompi.physics.parameters import TABLE_1
 
 
 
@@ -47,22 +48,22 @@ SECTIONS = {
         "progress_every": ("num", 5.0, 1e-6, 1e7, "progress line interval, s of simulated time"),
     },
     "model": {
-        "alpha": ("num", 4.0, 0.0, 1e3, "actin ratcheting velocity, micron/s"),
+        "alpha": ("num", TABLE_1["alpha"], 0.0, 1e3, "actin ratcheting velocity, micron/s"),
         "beta": ("num", None, 0.0, 1e4, "actin polymerisation rate, 1/s (default 3 alpha)"),
-        "kappa": ("num", 12.0, 0.0, 1e4, "adhesion strength, micron^2/s"),
-        "lambda": ("num", 10.0, 0.0, 1e4, "excluded-volume strength, 1/s"),
-        "tau": ("num", 10.0, 1e-6, 1e9, "actin turnover time, s"),
-        "mu": ("num", 0.02, 0.0, 1e3, "volume-constraint stiffness, 1/micron^3"),
-        "D_rho": ("num", 0.5, 1e-6, 1e3, "phase-field diffusion, micron^2/s"),
-        "D_p": ("num", 0.2, 0.0, 1e3, "actin diffusion, micron^2/s"),
-        "D_phi": ("num", 0.5, 1e-6, 1e3, "diffusion of the static-field relaxation, micron^2/s"),
+        "kappa": ("num", TABLE_1["kappa"], 0.0, 1e4, "adhesion strength, micron^2/s"),
+        "lambda": ("num", TABLE_1["lambda"], 0.0, 1e4, "excluded-volume strength, 1/s"),
+        "tau": ("num", TABLE_1["tau"], 1e-6, 1e9, "actin turnover time, s"),
+        "mu": ("num", TABLE_1["mu"], 0.0, 1e3, "volume-constraint stiffness, 1/micron^3"),
+        "D_rho": ("num", TABLE_1["D_rho"], 1e-6, 1e3, "phase-field diffusion, micron^2/s"),
+        "D_p": ("num", TABLE_1["D_p"], 0.0, 1e3, "actin diffusion, micron^2/s"),
+        "D_phi": ("num", TABLE_1["D_phi"], 1e-6, 1e3, "diffusion of the static-field relaxation, micron^2/s"),
         "surface_tension_correction": ("bool", False, None, None, "add + D_rho c |grad rho|"),
-        "projector_eps": ("num", 1e-3, 1e-12, 1.0, "regularisation of n, relative to max |grad Phi|"),
+        "projector_eps": ("num", TABLE_1["projector_eps"], 1e-12, 1.0, "regularisation of n, relative to max |grad Phi|"),
         "static_relax_time": ("num", 2.0, 0.0, 1e3, "relaxation time of the static fields, s"),
         "static_dt": ("num", 0.01, 1e-6, 1.0, "time step of the static-field relaxation, s"),
     },
     "cell": {
-        "radius": ("num", 14.0, 0.5, 1e4, "initial cell radius r_c, micron"),
+        "radius": ("num", TABLE_1["r_c"], 0.5, 1e4, "initial cell radius r_c, micron"),
         "center": ("vec3", None, -1e6, 1e6, "cell centre, micron (default: box centre)"),
     },
     "substrate": {
@@ -321,7 +322,7 @@ def resolve(raw):
         scene[section] = {k: check_value(f"{section}.{k}", spec, given.get(k)) for k, spec in specs.items()}
     m = scene["model"]
     if m["beta"] is None:
-        m["beta"] = 3.0 * m["alpha"]
+        m["beta"] = TABLE_1["beta_per_alpha"] * m["alpha"]
     if scene["substrate"]["lambda"] is None:
         scene["substrate"]["lambda"] = m["lambda"]
     particles = raw.get("particles", [])

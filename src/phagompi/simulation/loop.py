@@ -33,7 +33,6 @@ unstable) every action with a ``close()`` method is closed.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -138,7 +137,7 @@ class Simulation:
         self.wall_start, self.step_start = time.perf_counter(), self.step
         for cb in self._callbacks:
             if cb.schedule is not None:
-                cb.schedule._last_wall = self.wall_start
+                cb.schedule.start_wall_clock(self.wall_start)
         self._running = True
         try:
             self._fire_before()

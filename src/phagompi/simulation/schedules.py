@@ -90,6 +90,10 @@ class Schedule:
         return s
 
     # ------------------------------------------------------------------ asked by the loop
+    def start_wall_clock(self, t0):
+        """The wall-time interval counts from ``t0`` (``time.perf_counter``: the run's start)."""
+        self._last_wall = t0
+
     def next_time(self, t, eps):
         """The next model time after ``t`` an adaptive step must land on (inf: none)."""
         if self.kind == "time" and self.land:
