@@ -129,3 +129,35 @@ def test_the_adaptive_step_through_the_fused_updates_is_the_plain_array_formula(
     corr = dt * phi2 * (pr.model.nonlinear([a], dt)[0] - n0)
     assert ok and np.array_equal(new[0], a + corr)
     assert err == (g.spectral_sum_squares(corr) / g.spectral_sum_squares(u)) ** 0.5
+
+
+def test_the_adaptive_step_uses_the_error_norm_it_is_given():
+    pr, lin = toy(cubic=True)
+    seen = []
+
+    def first_only(grid, differences, state):
+        seen.append(len(state))
+        return 0.0 if not seen[1:] else 1e9     # read no difference: accept, then reject
+
+    integ = make_integrator("adaptive", pr.grid, lin, 0.05, tol=1e-3, norm=first_only)
+    plain = make_integrator("adaptive", pr.grid, lin, 0.05, tol=1e3)
+    ok = integ.step(pr.state, 0.0, pr.model.nonlinear)
+    ref = plain.step(pr.state, 0.0, pr.model.nonlinear)
+    # the norm read no difference, yet the correctors ran: the same new state
+    assert ok.accepted and ok.error == 0.0 and np.array_equal(ok.state[0], ref.state[0])
+    assert integ.dt_next == 0.05 * 1.5
+    bad = integ.step(pr.state, 0.0, pr.model.nonlinear)
+    assert not bad.accepted and bad.error == 1e9 and bad.state is pr.state
+
+
+def test_a_right_hand_side_is_a_list_or_an_rhs():
+    from phagompi.core.timesteppers import Rhs, as_rhs
+
+    pr, lin = toy()
+    arrays = [pr.grid.zeros_spectral()]
+    assert as_rhs(arrays).arrays == arrays and as_rhs(arrays).coupling is None
+    r = Rhs(arrays)
+    assert as_rhs(r) is r
+    integ = make_integrator("paper", pr.grid, lin, 0.1)
+    with pytest.raises(TypeError, match="list of arrays or an Rhs"):
+        integ.step(pr.state, 0.0, lambda s, t: pr.grid.zeros_spectral())

@@ -116,3 +116,85 @@ def test_each_fall_back_of_the_engine_is_said(monkeypatch, caplog):
         PhagocytosisModel(g, Operators(g), Parameters(alpha=0.0, mu=0.0), [], V0=0.0)
     [record] = caplog.records
     assert record.levelname == "WARNING" and record.getMessage().startswith("kernels: eval (")
+
+
+# ---------------------------------------------------------------------------- activation, binding
+def _body(kappa=0.0, beta=0.0, lam=0.0, sink=True, rng=np.random.default_rng(5)):
+    from phagompi.physics.model import Body
+
+    phi = rng.random((4, 4, 4))
+    return Body("b", "particle", phi, phi, kappa, beta, lam, actin_sink=sink,
+                grad=tuple(rng.random((4, 4, 4)) for _ in range(3)),
+                normal=tuple(rng.random((4, 4, 4)) for _ in range(3)))
+
+
+@pytest.mark.parametrize("alpha,stc,bodies,on", [
+    (0.0, False, [], ["double_well"]),
+    (0.0, False, [dict(lam=10.0)], ["double_well", "excluded_volume"]),
+    (4.0, False, [dict(lam=10.0)], ["double_well", "actin_ratcheting", "excluded_volume",
+                                    "actin_sink"]),
+    (4.0, True, [dict(kappa=1.0, sink=False)], ["double_well", "actin_ratcheting", "adhesion",
+                                                "surface_tension_correction"]),
+    (4.0, False, [dict(beta=3.0), dict(kappa=2.0)], ["double_well", "actin_ratcheting",
+                                                     "adhesion", "actin_source", "actin_sink"]),
+])
+def test_each_term_is_on_by_its_own_rule(alpha, stc, bodies, on):
+    bs = tuple(_body(**b) for b in bodies)
+    actin = alpha > 0 or any(b.beta > 0 for b in bs)
+    setting = terms.Setting(Parameters(alpha=alpha, surface_tension_correction=stc), actin, bs)
+    names, values, selected = terms.activate(setting)
+    assert names == on
+    for name in names:
+        t = terms.TERMS[name]
+        assert sorted(values.keys() & set(t.bound_names(len(selected[name])))) == \
+            sorted(t.bound_names(len(selected[name])))
+
+
+def test_the_bindings_sum_the_selected_bodies():
+    a, b, c = _body(kappa=2.0, lam=1.0), _body(kappa=3.0, beta=1.5), _body(lam=4.0, sink=False)
+    setting = terms.Setting(Parameters(), True, (a, b, c))
+    _, v, selected = terms.activate(setting)
+    assert [x is y for x, y in zip(selected["adhesion"], (a, b))] == [True, True]
+    assert np.array_equal(v["ay"], 2.0 * a.grad[1] + 3.0 * b.grad[1])
+    assert np.array_equal(v["lamPhi2"], 1.0 * a.Phi ** 2 + 4.0 * c.Phi ** 2)
+    assert np.array_equal(v["Phi2"], a.Phi ** 2 + b.Phi ** 2)            # c has no sink
+    assert np.array_equal(v["betaPsi0"], 1.5 * b.Psi) and v["n0z"] is b.normal[2]
+    assert np.array_equal(v["betaPsi"], v["betaPsi0"])
+
+
+def test_the_memory_count_is_what_the_bindings_allocate():
+    """terms.held_arrays counts the arrays of ``makes``: with three sources and two adhesive
+    bodies 3 (a_i) + 1 (lamPhi2) + 3 + 1 (beta Psi per source, their sum) + 1 (Phi^2)."""
+    bs = (_body(kappa=1.0, beta=1.0, lam=1.0), _body(kappa=1.0, beta=2.0), _body(beta=3.0))
+    setting = terms.Setting(Parameters(), True, bs)
+    _, v, _ = terms.activate(setting)
+    body_arrays = {id(a) for b in bs for a in (b.Phi, b.Psi, *b.grad, *b.normal)}
+    made = [k for k, a in v.items() if id(a) not in body_arrays]
+    assert terms.held_arrays(setting) == len(made) == 3 + 1 + 3 + 1 + 1
+    assert terms.held_arrays(terms.Setting(Parameters(alpha=0.0), False, ())) == 0
+
+
+def test_a_binding_must_give_what_it_declares():
+    bad = terms.Term("bad", "rho", "a term whose binding forgets its field",
+                     parts=("-rho * lamPhi2",), reads=("rho", "lamPhi2"),
+                     bodies=lambda b: b.lam > 0, makes=("lamPhi2",), bind=lambda bs: {})
+    with pytest.raises(KeyError, match="declares"):
+        bad.values([_body(lam=1.0)])
+    with pytest.raises(ValueError, match="binds"):
+        terms.Term("worse", "rho", "binds a name it does not read", parts=("-rho",),
+                   reads=("rho",), makes=("lamPhi2",), bind=lambda bs: {})
+    with pytest.raises(ValueError, match="bind missing"):
+        terms.Term("worst", "rho", "declares a binding without one", parts=("-rho * lamPhi2",),
+                   reads=("rho", "lamPhi2"), makes=("lamPhi2",))
+
+
+def test_a_bad_constraint_is_refused():
+    from phagompi.core.grid import Grid
+    from phagompi.core.operators import Operators
+    from phagompi.physics.model import PhagocytosisModel
+
+    g = Grid(8, 0.5)
+    with pytest.raises(ValueError, match="numerics.constraint = 'semi'"):
+        PhagocytosisModel(g, Operators(g), Parameters(alpha=0.0), [], V0=0.0, constraint="semi")
+    m = PhagocytosisModel(g, Operators(g), Parameters(alpha=0.0), [], V0=0.0, constraint="explicit")
+    assert not m.implicit_constraint

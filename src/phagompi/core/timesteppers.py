@@ -127,11 +127,10 @@ FACTOR_CACHE = 4   # step sizes whose factors are kept (an adaptive run revisits
 class Integrator:
     """Base: caches the exponential factors of each linear coefficient for a few step sizes.
 
-    Subclasses set ``name``, ``order``, ``stages`` (right-hand sides per step), their update
+    Subclasses set ``name``, ``stages`` (right-hand sides per step), ``arrays``, their update
     texts, ``_make(z)`` and ``_advance(state, t, N)`` (one step of size ``self.dt``)."""
 
     name = "base"
-    order = 1
     stages = 1
     adaptive = False
     arrays = (2, 1)     # (spectral arrays per component, factors per linear coefficient)
@@ -219,7 +218,6 @@ class ETDRK2(Integrator):
     ``N1 = n1 - g e' w1``: the same as ``e^z u + dt (phi1 - phi2) N0 + dt phi2 N1``."""
 
     name = "etdrk2"
-    order = 2
     stages = 2
     arrays = (4, 3)
     STAGE = "e * u + dt * phi1 * nu"
