@@ -41,7 +41,6 @@ import math
 import os
 import time
 
-
 import numpy
 
 from phagompi import config
