@@ -1,17 +1,15 @@
-"""The transpose byte count of benchmarks/cluster_cost.py (docs/cluster.md): the formula from
+"""The transpose byte count of benchmarks/cluster/decomposition.py (docs/cluster.md): the formula from
 the decomposition alone against a hand count, against its own global balance, and (under
 mpirun) against the MPI datatypes mpi4py-fft's transposes actually send."""
 
-import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
 from mpi4py import MPI
 
-_spec = importlib.util.spec_from_file_location(
-    "cluster_cost", Path(__file__).resolve().parents[1] / "benchmarks" / "cluster_cost.py")
-cc = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(cc)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from cluster import decomposition as cc  # noqa: E402 (benchmarks/ is not installed)
 
 
 def test_process_grid_is_mpis_balanced_grid():

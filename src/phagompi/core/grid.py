@@ -204,6 +204,13 @@ class Grid:
         rank)."""
         return tuple(self._fft.subcomm_sizes())
 
+    @property
+    def transposes(self):
+        """The all-to-all exchanges between the stages of the transform plan (mpi4py-fft
+        ``Transfer`` objects, each with its ``comm``, ``forward`` and ``backward``; none on one
+        rank or on the GPU): what benchmarks/cluster/harness.py times."""
+        return list(getattr(self._fft, "transfers", []))
+
     def describe(self):
         """One line: shape, spacing, ranks, decomposition, dtype, dealiasing."""
         procs = self.process_grid
