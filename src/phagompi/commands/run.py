@@ -277,10 +277,12 @@ class Checkpointer:
 
 
 def integrator_for(problem):
-    """The scene's time integrator (time.scheme, dt, tol) for the problem's linear part."""
+    """The scene's time integrator (time.scheme, dt, tol) for the problem's linear part, with
+    the model's error norm for the adaptive one."""
     t = problem.scene["time"]
     return make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
-                           tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
+                           tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"],
+                           norm=problem.model.error_norm)
 
 
 def make_simulation(problem, out, full, log, header=None, signals=None):
