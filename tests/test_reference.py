@@ -34,7 +34,7 @@ def test_blow_up_then_spurious_then_confirmed(monkeypatch):
     """The demo's measured sequence: non-finite at 0.4 and 0.2, a spurious state at 0.1
     (volume check fails), 0.05 and 0.025 agree: the finer one is returned."""
     seen = _scripted(monkeypatch, [reference.NonFinite("blew up"), reference.NonFinite("blew up"),
-                                   SceneError("volume off by 3.33 %"), 83.6835, 83.6836])
+                                   reference.SanityFailure("volume off by 3.33 %"), 83.6835, 83.6836])
     entry = reference._run_with_retries(_ref(), None, lambda *a: None)
     assert entry["A_full"] == 83.6836 and seen == [0.4, 0.2, 0.1, 0.05, 0.025]
 
@@ -48,11 +48,11 @@ def test_a_retried_result_needs_the_next_halving_to_agree(monkeypatch):
 def test_sanity_failures_are_retried_at_most_twice(monkeypatch):
     """A failed check can be the step's doing (r_p 3 at dx 0.8: 1.53 % off V0 at dt 0.05), so it
     is retried at half the step; failing a third time it is the scene's, reported as such."""
-    seen = _scripted(monkeypatch, [SceneError("volume off by 1.5 %")] * 3)
+    seen = _scripted(monkeypatch, [reference.SanityFailure("volume off by 1.5 %")] * 3)
     with pytest.raises(SceneError, match="volume off"):
         reference._run_with_retries(_ref(), None, lambda *a: None)
     assert seen == [0.4, 0.2, 0.1]
-    seen = _scripted(monkeypatch, [SceneError("volume off by 1.5 %"), 84.0, 84.01])
+    seen = _scripted(monkeypatch, [reference.SanityFailure("volume off by 1.5 %"), 84.0, 84.01])
     assert reference._run_with_retries(_ref(), None, lambda *a: None)["A_full"] == 84.01
     assert seen == [0.4, 0.2, 0.1]
 
@@ -61,6 +61,59 @@ def test_gives_up_after_the_last_halving(monkeypatch):
     _scripted(monkeypatch, [reference.NonFinite("x")] * (reference.HALVINGS + 1))
     with pytest.raises(SceneError, match="no sound result from reference_dt 0.4"):
         reference._run_with_retries(_ref(), None, lambda *a: None)
+
+
+def test_a_geometry_failure_is_refused_at_once(monkeypatch):
+    """Issue 22 item 3: a SceneError that is no sanity check (the reference scene refused, the
+    shell does not fit the box) is the scene's at any step: no retry at half the step."""
+    from phagompi.core.errors import InputError
+
+    for error in (SceneError("the engulfing shell does not fit in the box"),
+                  InputError("cell.radius = 30: does not fit")):
+        seen = _scripted(monkeypatch, [error, 84.0, 84.0])
+        with pytest.raises(type(error), match="fit"):
+            reference._run_with_retries(_ref(), None, lambda *a: None)
+        assert seen == [0.4]
+
+
+def test_two_blow_ups_at_the_same_model_time_stop_the_ladder(monkeypatch):
+    """Issue 22 item 4: the same model time at two step sizes is not a step-size limit: one
+    line, exit status 3 (BlowUp), no third run; blow-ups at times that differ go on halving."""
+    lines = []
+    seen = _scripted(monkeypatch, [reference.NonFinite("x", 23.12, "rho"),
+                                   reference.NonFinite("x", 23.08, "rho"), 84.0, 84.0])
+    with pytest.raises(reference.BlowUp) as info:
+        reference._run_with_retries(_ref(), None, lines.append)
+    assert seen == [0.4, 0.2] and info.value.exit_status == 3
+    text = str(info.value)
+    assert "\n" not in text and "same model time" in text and "t = 23.12 s" in text
+    # a step-size blow-up comes later at the smaller step: the ladder goes on
+    seen = _scripted(monkeypatch, [reference.NonFinite("x", 3.2, "rho"),
+                                   reference.NonFinite("x", 2.0, "rho"), 84.0, 84.0])
+    assert reference._run_with_retries(_ref(), None, lambda *a: None)["A_full"] == 84.0
+    assert seen == [0.4, 0.2, 0.1, 0.05]
+
+
+def test_same_time_tolerance():
+    """The measured pairs (reference.same_time): the model's blow-up, 23.12 s at dt 0.02 and
+    23.08 s at 0.01; the demo's step-size one, 3.2 s at dt 0.8 and 2.0 s at 0.4."""
+    assert reference.same_time(23.12, 23.08, 0.02)
+    assert not reference.same_time(3.2, 2.0, 0.8)
+    assert not reference.same_time(23.12, 22.0, 0.02)       # 5 % apart
+    assert reference.same_time(0.8, 0.4, 0.4)              # within a coarse step
+    assert not reference.same_time(None, 25.0, 0.02)
+
+
+def test_the_cli_exits_3_for_a_model_blow_up(monkeypatch, capsys):
+    from phagompi.commands import cli
+
+    def blow(args):
+        raise reference.BlowUp("reference run for A_full goes non-finite at the same model time")
+
+    monkeypatch.setattr(cli, "cmd_scenes", blow)
+    assert cli.main(["scenes"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["phagompi: error: reference run for A_full goes non-finite at the same model time"]
 
 
 def test_the_reference_says_what_it_computes_and_prints_progress_with_an_eta(monkeypatch, tmp_path):
@@ -88,3 +141,18 @@ def test_the_reference_says_what_it_computes_and_prints_progress_with_an_eta(mon
     progress = [ln for ln in lines if "ETA" in ln]
     assert progress and all("for the run itself" in ln for ln in progress)
     assert sum(1 for ln in lines if ln.startswith("A_full reference: overlap")) == 1
+
+
+def test_the_blow_up_time_is_known_to_the_step():
+    """The finite check runs after every step, not once per window: the demo's reference at
+    dt 0.8 blows up at t = 3.2 s (measured), inside its first 5 s window."""
+    from mpi4py import MPI
+
+    from phagompi.setup.scene import load_scene
+
+    ref = reference.reference_scene(load_scene("demo"), 0)
+    ref["numerics"]["reference_dt"] = 0.8
+    with pytest.raises(reference.NonFinite) as info:
+        reference.run_reference(ref, MPI.COMM_SELF, lambda *a: None)
+    assert info.value.t < reference.WINDOW and info.value.t == pytest.approx(3.2)
+    assert info.value.field == "rho"

@@ -146,6 +146,47 @@ def cmd_inspect(args):
     return 0
 
 
+#: The paths each command takes, checked before it runs (:func:`check_paths`): ``file`` a file
+#: to read, ``dir`` a directory to read, ``out`` a directory to write (made where missing).
+#: Scene, sweep and reduced-scene files are checked where they are read (setup/scene.py).
+PATHS = {"run": (("out", "out"),), "resume": (("directory", "dir"), ("checkpoint", "file")),
+         "inspect": (("file", "file"),),
+         "plot": (("dirs", "dir"), ("reference", "dir"), ("out", "out")),
+         "sweep": (("out", "out"),), "reduced": (("out", "out"),), "reduced-vs-3d": (("out", "out"),)}
+
+
+def check_paths(args):
+    """One line (InputError) for the first path of ``args`` that cannot serve: a file that is
+    missing, a directory or unreadable; a directory that is missing, a file or unreadable; an
+    output directory that is a file, or below one."""
+    import os
+    from pathlib import Path
+
+    from phagompi.core.errors import InputError
+
+    for attr, kind in PATHS.get(args.command, ()):
+        value = getattr(args, attr, None)
+        for text in ([] if value is None else value if isinstance(value, list) else [value]):
+            p, flag = Path(text), "--" + attr + " " if attr in ("out", "checkpoint", "reference") else ""
+            name = f"{flag}{text}"
+            if kind == "out":
+                above = next((q for q in [p, *p.parents] if q.exists()), None)
+                where = "" if above == p else f"{above} "
+                if above is not None and not above.is_dir():
+                    raise InputError(f"{name}: {where}is a file, not a directory")
+                if above is not None and not os.access(above, os.W_OK | os.X_OK):
+                    raise InputError(f"{name}: {where}cannot be written (permission denied)")
+                continue
+            if not p.exists():
+                raise InputError(f"{name}: does not exist")
+            if kind == "file" and p.is_dir():
+                raise InputError(f"{name}: is a directory, not a file")
+            if kind == "dir" and not p.is_dir():
+                raise InputError(f"{name}: is a file, not a directory")
+            if not os.access(p, os.R_OK | (os.X_OK if kind == "dir" else 0)):
+                raise InputError(f"{name}: cannot be read (permission denied)")
+
+
 THREADS_HELP = ("FFTW and numexpr threads per rank (= --set numerics.threads=T; default "
                 "$PHAGOMPI_THREADS, else 1)")
 
@@ -226,6 +267,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     comm = MPI.COMM_WORLD
     try:
+        check_paths(args)
         status = args.func(args)
         if status == 4 and comm.Get_size() > 1:
             # stopped by a signal, checkpoint written and files closed.  MPICH's mpirun, having
@@ -247,9 +289,10 @@ def main(argv=None):
         return status
     except InputError as exc:
         # the project's own bad-input errors (raised alike on every rank): one line naming the
-        # field or file, exit status 2.  Any other exception is a bug: its traceback shows.
+        # field or file, exit status 2 (3 for a reference the model itself cannot run, whose
+        # class says so).  Any other exception is a bug: its traceback shows.
         print0(f"phagompi: error: {exc}", file=sys.stderr)
-        return 2
+        return getattr(exc, "exit_status", 2)
     except BaseException:
         if comm.Get_size() > 1:
             # one rank alone must not leave the others waiting in a collective

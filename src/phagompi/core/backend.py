@@ -64,6 +64,11 @@ def choose_engine(name):
         return "cuda", ""
     why = jit.why_disabled()
     if why is None:
+        refused = jit.cache_refusal()
+        if refused:
+            raise BackendError(f"{refused}: compiled kernels are loaded only from a cache no one "
+                               "else can write; set PHAGOMPI_CACHE to a directory of your own "
+                               "(or PHAGOMPI_JIT=0)")
         return "numba", ""
     if _numexpr is not None:
         return "numexpr", why

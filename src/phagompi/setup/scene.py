@@ -165,24 +165,43 @@ def toml_names(package, folder):
 
 def read_toml(source, what, package, folder, error=SceneError):
     """(raw dict, origin, default name, path or None) of ``source``: a TOML file, or the name of
-    a built-in ``package/folder/<name>.toml``.  ``what`` names the kind in error messages."""
+    a built-in ``package/folder/<name>.toml``.  ``what`` names the kind in error messages; a
+    file that cannot be read, is not TOML or holds no keys is refused in one line."""
     source = str(source)
     path = Path(source)
-    if path.suffix == ".toml" or path.exists():
-        if not path.exists():
-            raise error(f"{what} file {source!r} does not exist")
-        text, origin, name = path.read_text(), str(path), path.stem
-    elif source in toml_names(package, folder):
+    builtins = toml_names(package, folder)
+    if path.suffix == ".toml" or (path.exists() and not (path.is_dir() and source in builtins)):
+        text, origin, name = read_text(path, f"{what} file", error), str(path), path.stem
+    elif source in builtins:
         text = (resources.files(package) / folder / f"{source}.toml").read_text()
         origin, name, path = f"built-in:{source}", source, None
     else:
         raise error(f"{what} {source!r} is neither a file nor a built-in {what} "
-                    f"(built-ins: {', '.join(toml_names(package, folder))})")
+                    f"(built-ins: {', '.join(builtins)})")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{origin}: not valid TOML ({exc})") from None
+    if not raw:
+        raise error(f"{what} file {source!r} holds no keys: an empty file says nothing to run "
+                    f"(give a built-in name, or the keys; built-ins: {', '.join(builtins)})")
     return raw, origin, name, path
+
+
+def read_text(path, what, error=SceneError):
+    """The text of the file ``path`` (``what`` names it), or one line saying why it cannot be
+    read: missing, a directory, not readable, not UTF-8 text."""
+    path = Path(path)
+    if not path.exists():
+        raise error(f"{what} {str(path)!r} does not exist")
+    if path.is_dir():
+        raise error(f"{what} {str(path)!r} is a directory, not a file")
+    try:
+        return path.read_text()
+    except UnicodeDecodeError:
+        raise error(f"{what} {str(path)!r} is not a text file (not UTF-8)") from None
+    except OSError as exc:
+        raise error(f"{what} {str(path)!r} cannot be read ({exc.strerror or exc})") from None
 
 
 def builtin_names():

@@ -24,10 +24,16 @@ A reference that goes non-finite is run again with half the step (ETDRK2's fixed
 depend on the step, so a stable step gives the same A_full; the coarse sphere scene at dx 0.8
 needed 0.02, now the default, instead of 0.05, measured), and a retried result is accepted only when
 the next halving agrees with it to 1e-3 (a step at the edge of stability can settle in a
-spurious state).  The reference must itself be sound: a bulk (rho_max >= 0.8), a volume within 1 % of V0, and a
-steady overlap; otherwise the scene is refused with the reason.  Results are cached on disk
+spurious state).  The blow-up time is found to the step (a finite check after every step); a
+reference that blows up at the same model time at two step sizes (within ``SAME_TIME``) is not
+a step-size problem, and the ladder stops there with :class:`BlowUp` (exit status 3) instead of
+spending minutes on each further halving.  A reference that fails on its geometry (its scene
+refused, the shell does not fit the box) is refused at once, at any step.  The reference must
+itself be sound: a bulk (rho_max >= 0.8), a volume within 1 % of V0, and a steady overlap;
+otherwise the scene is refused with the reason.  Results are cached on disk
 by every parameter they depend on (``$PHAGOMPI_CACHE``, default ``~/.cache/phagompi``), so a
-sweep does not repeat them.  While it runs it says what it computes and why, and prints
+sweep does not repeat them; an entry is checked before use, and a cache others could write is
+refused (:mod:`phagompi.simulation.afull_cache`).  While it runs it says what it computes and why, and prints
 progress lines (at most one per 10 s of wall time) with its ETA and, for a fixed-dt run, the
 estimated cost of the run it serves.
 """
@@ -51,6 +57,8 @@ from phagompi.physics.geometry import particle_shape, unit
 from phagompi.setup.scene import SceneError
 from phagompi.physics.static_fields import tanh_sphere
 from phagompi.core.timesteppers import SCHEMES, make_integrator
+from phagompi.simulation.afull_cache import CacheError, cache_refusal, cached_entry, store
+from phagompi.simulation.callbacks import nonfinite_fields
 from phagompi.simulation.loop import Simulation
 from phagompi.simulation.schedules import Schedule
 
@@ -61,11 +69,28 @@ MIN_RHO_MAX = 0.8     # r_p 11 in r_c 14 (Fig. 1B) has a shell of rho_max 0.87 a
 MAX_VOLUME_ERROR = 0.01
 HALVINGS = 5           # a reference that goes non-finite is retried with dt/2, dt/4, ...
 SANITY_HALVINGS = 2    # ... and one that fails a sanity check, at most twice
+SAME_TIME = 0.02       # blow-ups this close (relative, plus a coarse step) are at the same time
 PROGRESS_WALL = 10.0   # s of wall time between the reference's progress lines
 
 
 class NonFinite(SceneError):
-    """The reference run blew up at its step size."""
+    """The reference run blew up at its step size (at model time ``t``, field ``field``)."""
+
+    def __init__(self, message, t=None, field=None):
+        super().__init__(message)
+        self.t, self.field = t, field
+
+
+class SanityFailure(SceneError):
+    """The reference ran to its end but its result is not sound (no bulk, volume, not steady):
+    possibly the step's doing, so retried at half the step (at most SANITY_HALVINGS times)."""
+
+
+class BlowUp(SceneError):
+    """The reference blows up at the same model time at two step sizes: the model, not the
+    step, fails there; ``phagompi`` exits with status 3 (:attr:`exit_status`)."""
+
+    exit_status = 3
 
 
 def cache_dir():
@@ -107,10 +132,10 @@ def cache_key(ref):
                                        "beta", "D_psi")},
         # the step function depends on the centre relative to the grid points only
         "grid_offset": grid_offset(p["center"], ref["grid"]["dx"]),
-        "version": 5,
+        "version": 6,
     }
     text = json.dumps(parts, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:20], parts
+    return hashlib.sha256(text.encode()).hexdigest(), json.loads(text)
 
 
 def grid_offset(center, dx):
@@ -125,13 +150,6 @@ def grid_offset(center, dx):
     return out
 
 
-def _load_cache(path):
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-
-
 def a_full(scene, index, comm, log=None, use_cache=True):
     """Overlap of the reference run for particle ``index``; dict with value and diagnostics."""
     log = log or (lambda *a: None)
@@ -139,7 +157,11 @@ def a_full(scene, index, comm, log=None, use_cache=True):
     key, parts = cache_key(ref)
     path = cache_dir() / "a_full.json"
     if use_cache:
-        entry = comm.bcast(_load_cache(path).get(key) if comm.Get_rank() == 0 else None, root=0)
+        why = comm.bcast(cache_refusal(path) if comm.Get_rank() == 0 else None, root=0)
+        if why:
+            raise CacheError(why)
+        entry = comm.bcast(cached_entry(path, key, parts, log) if comm.Get_rank() == 0 else None,
+                           root=0)
         if entry is not None:
             log(f"A_full of particle {index}: {entry['A_full']:.6g} (cached, {path})")
             return entry
@@ -155,15 +177,7 @@ def a_full(scene, index, comm, log=None, use_cache=True):
     entry = _run_with_retries(ref, comm, log, main_rhs)
     entry["reference_dt"] = ref["numerics"]["reference_dt"]
     if use_cache and comm.Get_rank() == 0:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            data = _load_cache(path)
-            data[key] = dict(entry, parameters=parts)
-            tmp = path.with_suffix(f".tmp{os.getpid()}")
-            tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-            os.replace(tmp, path)
-        except OSError as exc:
-            log(f"warning: could not write the A_full cache {path}: {exc}")
+        store(path, key, dict(entry, parameters=parts), log)
     return entry
 
 
@@ -174,16 +188,26 @@ def _run_with_retries(ref, comm, log, main_rhs=None):
     demo's reference at dt 0.1 ends with a 3.3 % volume error and an overlap 8 % off the one
     that dt 0.05 and 0.025 agree on to 1e-8).  So after a retry a result counts only when the
     next halving agrees with it to 1e-3.  A failed sanity check is retried at half the step
-    too, at most SANITY_HALVINGS times, then reported as the scene's."""
+    too, at most SANITY_HALVINGS times, then reported as the scene's.  Any other SceneError
+    (the geometry: the reference scene refused, the shell does not fit) is the scene's at once.
+    Two blow-ups at the same model time (:func:`same_time`) stop the ladder with
+    :class:`BlowUp`."""
     requested = ref["numerics"]["reference_dt"]
-    retried, previous, failed_checks = False, None, 0
+    retried, previous, failed_checks, blown = False, None, 0, None
     for _ in range(HALVINGS + 1):
         dt = ref["numerics"]["reference_dt"]
         try:
             entry = run_reference(ref, comm, log, main_rhs)
         except NonFinite as exc:
             reason = str(exc)
-        except SceneError as exc:
+            if blown is not None and same_time(blown[1], exc.t, blown[0]):
+                raise BlowUp(f"reference run for A_full goes non-finite at the same model time at "
+                             f"reference_dt {blown[0]:g} (t = {blown[1]:.4g} s) and {dt:g} (t = "
+                             f"{exc.t:.4g} s): not a step-size limit, the model blows up there; "
+                             "change the scene (model.alpha, the particle, grid.dx)") from None
+            if exc.t is not None:
+                blown = (dt, exc.t)
+        except SanityFailure as exc:
             # a failed sanity check can be the step's doing too (measured: r_p 3 at dx 0.8 ends
             # 1.53 % off V0 at dt 0.05); after SANITY_HALVINGS of them it is the scene's
             failed_checks += 1
@@ -205,6 +229,19 @@ def _run_with_retries(ref, comm, log, main_rhs=None):
     raise SceneError(f"reference run for A_full: no sound result from reference_dt {requested:g} "
                      f"down to {ref['numerics']['reference_dt'] * 2:g}; reduce "
                      "numerics.reference_dt or refine grid.dx")
+
+
+def same_time(t1, t2, dt1):
+    """Whether blow-ups at model times ``t1`` (step ``dt1``) and ``t2`` (a smaller step) are at
+    the same time: within SAME_TIME of the later one plus one step ``dt1`` (the finite check
+    runs after each step, so each time is known to a step).  Measured: the model's own blow-up
+    (alpha 8, r_p 5, grid [48, 48, 64] at dx 0.8, issue 22 item 1) at t = 23.12 s at dt 0.02
+    and 23.08 s at dt 0.01 (0.17 % apart); a step-size one (the demo's reference) at 3.2 s at
+    dt 0.8 and 2.0 s at dt 0.4 (38 % apart: it takes a few steps, whatever their size).  2 %
+    lies a factor of about 10 from each."""
+    if t1 is None or t2 is None:
+        return False
+    return abs(t1 - t2) <= SAME_TIME * max(t1, t2) + dt1
 
 
 def _extrapolate(values):
@@ -240,7 +277,7 @@ class _Windows:
     def __call__(self, sim):
         g, t = self.grid, sim.t
         if not g.all_finite(sim.problem.state[0]):
-            raise NonFinite(f"reference run for A_full went non-finite at t = {t:g} s")
+            raise NonFinite(f"reference run for A_full went non-finite at t = {t:g} s", t, "rho")
         self.rho = g.backward(sim.problem.state[0])
         self.overlaps.append(g.integral(self.body.Phi * self.rho))
         self.value, self.correction = _extrapolate(self.overlaps)
@@ -267,6 +304,21 @@ class _Windows:
             per_rhs = wall / max(sim.rhs_evaluations, 1)
             line += f", then about {per_rhs * self.main_rhs:.0f} s for the run itself"
         return line
+
+
+class _BlowUpCheck:
+    """The reference's finite check after every step (one reduction): the blow-up time to the
+    step, which tells a model blow-up from a step-size one (:func:`same_time`)."""
+
+    def __init__(self, names):
+        self.names = list(names)
+
+    def __call__(self, sim):
+        bad = nonfinite_fields(sim.grid, sim.problem.state)
+        if bad:
+            field = self.names[(bad & -bad).bit_length() - 1]
+            raise NonFinite(f"reference run for A_full went non-finite at t = {sim.t:.6g} s "
+                            f"({field})", sim.t, field)
 
 
 def _windows_left(values):
@@ -309,6 +361,7 @@ def run_reference(ref, comm, log, main_rhs=None):
     sim = Simulation(problem, integ, windows * per_window * dt)
     action = _Windows(grid, body, t_max, log, f"A_full reference (dt {dt:g})", main_rhs)
     sim.add_callback(Schedule.steps(per_window), action, name="reference window")
+    sim.add_callback(Schedule.steps(1), _BlowUpCheck(model.names), name="reference finite check")
     sim.run()
     overlaps, rho, value, correction, t = (action.overlaps, action.rho, action.value,
                                            action.correction, sim.t)
@@ -320,14 +373,14 @@ def run_reference(ref, comm, log, main_rhs=None):
         f"({100 * correction / value:+.2f} %), rho_max {rho_max:.3f}, volume error {100 * vol_err:.2f} %, "
         f"{time.perf_counter() - sim.wall_start:.1f} s wall")
     if rho_max < MIN_RHO_MAX:
-        raise SceneError(f"reference run for A_full: the cell around the particle has no bulk "
+        raise SanityFailure(f"reference run for A_full: the cell around the particle has no bulk "
                          f"(rho_max {rho_max:.3f} < {MIN_RHO_MAX}); the shell is thinner than the "
                          f"interface: use a larger cell.radius, a smaller particle or a finer grid.dx")
     if vol_err > MAX_VOLUME_ERROR:
-        raise SceneError(f"reference run for A_full: volume off by {100 * vol_err:.2f} % "
+        raise SanityFailure(f"reference run for A_full: volume off by {100 * vol_err:.2f} % "
                          f"(> {100 * MAX_VOLUME_ERROR:g} %); raise model.mu")
     if not abs(correction) <= MAX_CORRECTION * abs(value):
-        raise SceneError(f"reference run for A_full: no steady state by t = {t:g} s (the overlap "
+        raise SanityFailure(f"reference run for A_full: no steady state by t = {t:g} s (the overlap "
                          f"would still change by {100 * correction / value:+.2f} %); raise "
                          "numerics.reference_t_max")
     return entry

@@ -4,12 +4,20 @@ numexpr runs a fused expression through its virtual machine; on this project's 2
 machine a compiled loop over the same expression was 2.2x faster for the rho terms at 128^3
 (18 against 39 ms, one thread) and gave the same bits: the loop performs numexpr's operations
 in numexpr's order, without fast-math, so nothing is reassociated or contracted into FMAs
-(``tests/test_jit.py`` checks every expression of the model and the integrators bit for bit).
+(``tests/test_jit.py`` checks the model's terms, their fused sum, and every update text of the
+integrators, the coupled ones of the volume constraint included, bit for bit against numexpr;
+the fused right-hand side against the unfused one on two scenes).
 
 Each kernel is generated as Python source from the expression text
-(:func:`phagompi.core.kernels.expressions.to_python`), written once to the kernel cache
+(:func:`phagompi.core.kernels.expressions.to_python`), written to the kernel cache
 (``$PHAGOMPI_CACHE/kernels``, default ``~/.cache/phagompi/kernels``) and compiled by numba
-with ``cache=True``, so later processes load it instead of compiling it (about 1 s each).
+with ``cache=True``, so later processes load numba's machine code instead of compiling it
+(about 1 s each).  The cache runs code, so it is trusted only when private
+(:mod:`phagompi.core.kernels.cachedir`: created 0700; :func:`cache_refusal` names a directory
+that another user owns or that group or others may write, and then no kernel is loaded from
+it); a kernel file whose text is not the one generated for its expression (the name is its
+digest) is written again, and what runs is always the generated text, compiled here (no
+``.pyc`` is read).
 float32/complex64 loops compute in single precision (float32 literals and scalars); they agree
 with numexpr to round-off, not bit for bit.  ``PHAGOMPI_JIT=0`` turns it off (the backend
 reads :func:`enabled` once, when it is made); for mixed precisions, shapes that differ or arrays
@@ -24,11 +32,12 @@ import importlib.util
 import logging
 import os
 import sys
+import types
 
 import numpy
 
 from phagompi import config
-from phagompi.core.kernels import expressions
+from phagompi.core.kernels import cachedir, expressions
 
 _DOUBLE = (numpy.dtype(numpy.float64), numpy.dtype(numpy.complex128))
 _SINGLE = (numpy.dtype(numpy.float32), numpy.dtype(numpy.complex64))
@@ -54,6 +63,26 @@ def why_disabled():
 
 def kernel_dir():
     return config.cache_dir() / "kernels"
+
+
+class UnsafeCache(RuntimeError):
+    """The kernel cache is not private (:func:`cache_refusal`): nothing is loaded from it."""
+
+
+def cache_refusal():
+    """Why the kernel cache may not be used (one line), or None: the cache directory, its
+    ``kernels/`` and numba's ``kernels/__pycache__`` (each created 0700 where missing), and
+    every file in the latter, must belong to this user and not be writable by group or
+    others."""
+    dirs = (config.cache_dir(), kernel_dir(), kernel_dir() / "__pycache__")
+    for d in dirs:
+        _, why = cachedir.private(d)
+        if why:
+            return f"the kernel cache {why}"
+    if cachedir.closed(dirs):        # others cannot reach the files: their modes do not matter
+        return None
+    why = cachedir.refusal(dirs[-1], files=sorted(os.listdir(dirs[-1])))
+    return None if why is None else f"the kernel cache {why}"
 
 
 def source(expr, names, arrays, single=False):
@@ -208,12 +237,6 @@ class FusedLoop:
         return True
 
 
-def evaluate_many(temps, results, variables, outs):
-    """:class:`FusedLoop` ``(temps, results)`` run once (True), or False where it does not
-    apply."""
-    return FusedLoop(temps, results)(variables, outs)
-
-
 def _load_many(key, temps, results, names, arrays, single):
     if key in _kernels:
         return _kernels[key]
@@ -241,17 +264,27 @@ def _load_many(key, temps, results, names, arrays, single):
 
 
 def _compile(text):
-    """Write ``text`` to the kernel cache (once) and import its ``kernel``."""
+    """Write ``text`` to the kernel cache where its file is missing or differs, and return the
+    ``kernel`` of ``text`` itself, compiled from it (the file is only numba's cache key)."""
+    why = cache_refusal()
+    if why:
+        raise UnsafeCache(why)
     digest = hashlib.sha1(text.encode()).hexdigest()[:16]
     d = kernel_dir()
-    d.mkdir(parents=True, exist_ok=True)
     path = d / f"k_{digest}.py"
-    if not path.exists():
+    try:
+        held = path.read_text()
+    except (OSError, UnicodeDecodeError):
+        held = None
+    if held != text:
+        if held is not None:
+            log.warning("kernels: %s does not hold the kernel its name is the digest of; "
+                        "written again", path)
         tmp = d / f".k_{digest}.{os.getpid()}.tmp"
         tmp.write_text(text)
         os.replace(tmp, path)
-    spec = importlib.util.spec_from_file_location(f"phagompi_kernel_{digest}", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
+    module = types.ModuleType(f"phagompi_kernel_{digest}")
+    module.__file__ = str(path)
+    sys.modules[module.__name__] = module
+    exec(compile(text, str(path), "exec"), module.__dict__)  # noqa: S102 (our own text)
     return module.kernel

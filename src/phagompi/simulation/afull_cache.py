@@ -1,0 +1,86 @@
+"""The A_full cache file (``$PHAGOMPI_CACHE/a_full.json``): entries keyed by the full SHA-256
+of every parameter a reference depends on (:func:`phagompi.simulation.reference.cache_key`),
+each holding those parameters and a checksum of itself.  An entry is used only when its
+checksum matches and its parameters are the key's (so a damaged entry, or one moved from
+another key, is computed again and replaced), and only from a private cache: the directory
+and the file this user's and not writable by group or others
+(:mod:`phagompi.core.kernels.cachedir`).  Rank 0 reads and writes it; the file is replaced
+atomically and written 0600.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+
+from phagompi.core.errors import InputError
+from phagompi.core.kernels import cachedir
+
+
+class CacheError(InputError):
+    """The A_full cache is not private (another user's, or writable by group or others)."""
+
+
+def _load_cache(path):
+    """The cache file's entries ({} where missing or not a JSON object)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def checksum(entry):
+    """SHA-256 of an entry's JSON (sorted keys), its ``checksum`` left out."""
+    text = json.dumps({k: v for k, v in entry.items() if k != "checksum"}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def cache_refusal(path):
+    """Why the A_full cache file ``path`` may not be read or written (one line), or None: its
+    directory (created 0700 where missing) and the file must be this user's and not writable by
+    group or others (:mod:`phagompi.core.kernels.cachedir`)."""
+    _, why = cachedir.private(path.parent)
+    why = why or cachedir.refusal(path.parent, files=[path.name])
+    if why:
+        return (f"the A_full cache {why}: A_full sets every A, so it is read only from a cache "
+                "no one else can write; set PHAGOMPI_CACHE to a directory of your own")
+    return None
+
+
+def cached_entry(path, key, parts, log):
+    """The entry of ``key`` in the A_full cache file, or None where there is none or it is not
+    sound: a checksum that does not match (damaged), parameters that are not ``parts`` (the full
+    key: an entry moved from another key or written by another version), a value that is not
+    a finite number.  What is refused is said (one line) and computed again."""
+    entry = _load_cache(path).get(key)
+    if entry is None:
+        return None
+    why = None
+    if not isinstance(entry, dict) or entry.get("checksum") != checksum(entry):
+        why = "damaged (its checksum does not match)"
+    elif entry.get("parameters") != parts:
+        why = "foreign (its parameters are not this reference's)"
+    elif not (isinstance(entry.get("A_full"), float) and math.isfinite(entry["A_full"])):
+        why = "damaged (A_full is not a finite number)"
+    if why:
+        log(f"A_full cache {path}: the entry {key[:12]}... is {why}: not used, computing it again")
+        return None
+    return entry
+
+
+def store(path, key, entry, log):
+    """Rank 0: add ``entry`` (with its checksum) under ``key``, replacing the file atomically
+    (written 0600)."""
+    try:
+        data = _load_cache(path)
+        data[key] = dict(entry, checksum=checksum(entry))
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(data, indent=1, sort_keys=True))
+        os.replace(tmp, path)
+    except OSError as exc:
+        log(f"warning: could not write the A_full cache {path}: {exc}")
