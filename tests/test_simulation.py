@@ -129,3 +129,25 @@ def test_the_adaptive_step_through_the_fused_updates_is_the_plain_array_formula(
     corr = dt * phi2 * (pr.model.nonlinear([a], dt)[0] - n0)
     assert ok and np.array_equal(new[0], a + corr)
     assert err == (g.spectral_sum_squares(corr) / g.spectral_sum_squares(u)) ** 0.5
+
+
+def test_rejected_steps_go_to_the_record_only(tmp_path, capsys):
+    """Issue 22 item 6: a rejected adaptive step is a line of run.log, not of the console (the
+    progress line counts them)."""
+    from mpi4py import MPI
+
+    from phagompi.commands.run import Logger
+
+    pr, lin = toy(cubic=True)
+    integ = make_integrator("adaptive", pr.grid, lin, 1.0, tol=1e-4, dt_max=1.0)
+    log = Logger(MPI.COMM_SELF, tmp_path / "run.log")
+    sim = Simulation(pr, integ, 1.0, log=log)
+    sim.run()
+    assert sim.rejections > 0
+    assert "rejected" not in capsys.readouterr().out
+    kept = [line for line in (tmp_path / "run.log").read_text().splitlines() if "rejected" in line]
+    assert len(kept) == sim.rejections and kept[0].startswith("rejected step at t = 0 s: dt = 1 s")
+    seen = []                                     # a plain callable gets no record
+    pr, lin = toy(cubic=True)
+    Simulation(pr, make_integrator("adaptive", pr.grid, lin, 1.0, tol=1e-4), 1.0, log=seen.append).run()
+    assert not any("rejected" in line for line in seen)

@@ -46,7 +46,8 @@ _checkpoint_fault = None
 
 
 class Logger:
-    """Rank 0 prints and appends to run.log."""
+    """Rank 0 prints and appends to run.log; :meth:`quiet` appends only (the record of each
+    rejected adaptive step, which the progress line counts)."""
 
     def __init__(self, comm, path=None):
         self.comm = comm
@@ -56,9 +57,12 @@ class Logger:
         if self.comm.Get_rank() == 0:
             text = " ".join(str(p) for p in parts)
             print(text, flush=True)
-            if self._f is not None:
-                self._f.write(text + "\n")
-                self._f.flush()
+            self.quiet(text)
+
+    def quiet(self, *parts):
+        if self._f is not None:
+            self._f.write(" ".join(str(p) for p in parts) + "\n")
+            self._f.flush()
 
 
 def default_out(scene):

@@ -14,7 +14,8 @@ Usage::
 the step count sets the time (``t = step dt``, so scheduled times are exact multiples; t_end
 must be a multiple of dt); with an adaptive integrator the steps land exactly on every time a
 callback's schedule names (outputs, snapshots, checkpoints, particle appear times) and on
-t_end; a rejected step is retried with the integrator's smaller ``dt_next`` and logged.
+t_end; a rejected step is retried with the integrator's smaller ``dt_next`` and recorded
+(one line in the log's record only, see :class:`Simulation`; the progress line counts them).
 
 An action is a callable ``action(sim)``.  After each step the loop fires, in the order they
 were added, every after-step callback whose schedule is due; an action attached with several
@@ -64,8 +65,10 @@ class Callback:
 class Simulation:
     """Advance ``problem.state`` with ``integrator`` from ``(t0, step0)`` to ``t_end``.
 
-    ``log`` is a callable taking one string (rank 0 prints; default silent); ``signals`` an
-    object with ``seen()`` (a signal number or 0) and ``name(signum)``, or None.
+    ``log`` is a callable taking one string (rank 0 prints; default silent); where it has a
+    ``quiet`` method, that takes the lines kept for the record only (run.log: each rejected
+    adaptive step), which a plain callable does not get.  ``signals`` an object with
+    ``seen()`` (a signal number or 0) and ``name(signum)``, or None.
     Read-only for callbacks: ``t``, ``t_previous``, ``step``, ``t_end``, ``adaptive``,
     ``steps_total`` (fixed dt), ``rhs_evaluations``, ``rejections``, ``eps`` (the time
     tolerance), ``wall_start`` and ``step_start`` (where this run began), ``trigger`` (why
@@ -80,6 +83,7 @@ class Simulation:
         self.t_end = float(t_end)
         self.adaptive = bool(getattr(integrator, "adaptive", False))
         self.log = log or (lambda *a: None)
+        self.record = getattr(log, "quiet", None) or (lambda *a: None)
         self.signals = signals
         self.t, self.t_previous, self.step = float(t0), float(t0), int(step0)
         self.eps = 1e-9 * max(1.0, self.t_end)
@@ -221,7 +225,7 @@ class Simulation:
                     integ.dt_next = dt_try
                 break
             self.rejections += 1
-            self.log(f"rejected step at t = {self.t:.6g} s: dt = {dt:.3g} s, error {err:.3g} "
+            self.record(f"rejected step at t = {self.t:.6g} s: dt = {dt:.3g} s, error {err:.3g} "
                      f"> time.tol; retrying with dt = {integ.dt_next:.3g} s")
             if integ.dt_next < integ.dt_min:
                 raise Unstable(f"adaptive step at t = {self.t:g} s fell below time.dt_min = "
