@@ -8,17 +8,20 @@ import pytest
 from phagompi.core.backend import get_backend
 from phagompi.core.kernels import expressions, jit
 from phagompi.physics import terms
-from phagompi.core.timesteppers import ETDRK2, PaperScheme
+from phagompi.core.timesteppers import ETDRK2, AdaptiveETDRK2, PaperScheme
 
 pytestmark = pytest.mark.skipif(not jit.enabled(), reason="numba not installed or PHAGOMPI_JIT=0")
 
 RHO_TERMS = ("double_well", "actin_ratcheting", "adhesion", "excluded_volume")
 _TEMPS, _ACTIN = terms.actin_expressions(["actin_source", "actin_sink"], 1)
-SPECTRAL = (PaperScheme.UPDATE, ETDRK2.STAGE, ETDRK2.CORRECT)
+SPECTRAL = (PaperScheme.UPDATE, ETDRK2.STAGE, ETDRK2.CORRECT, AdaptiveETDRK2.ERROR,
+            # the volume constraint's coupled updates (core/timesteppers.py)
+            PaperScheme.UPDATE_COUPLED, ETDRK2.STAGE_COUPLED, ETDRK2.CORRECT_COUPLED,
+            AdaptiveETDRK2.ERROR_COUPLED)
 PHYSICAL = tuple(terms.TERMS[n].parts[0] for n in RHO_TERMS) + (
     terms.rho_expression(RHO_TERMS), _TEMPS[0][1], _ACTIN[0], terms.DOUBLE_WELL_WEIGHT,
     "where(a > 0.5, sqrt(a) * b ** 3, exp(-b) / (1 + a ** 2))")
-SCALARS = {"alpha", "dt", "delta"}
+SCALARS = {"alpha", "dt", "delta", "g0", "gs", "g1"}
 
 
 def _inputs(expr, rng):
@@ -26,7 +29,7 @@ def _inputs(expr, rng):
     for n in expressions.variables(expr):
         if n in SCALARS:
             v[n] = 0.37
-        elif expr in SPECTRAL and n in ("u", "nu", "ai", "n1i", "n0i"):
+        elif expr in SPECTRAL and n in ("u", "nu", "ai", "n1i", "n0i", "w", "w0", "w1"):
             v[n] = rng.normal(size=(12, 12, 7)) + 1j * rng.normal(size=(12, 12, 7))
         else:
             v[n] = rng.random((12, 12, 7))

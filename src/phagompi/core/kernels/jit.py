@@ -4,9 +4,9 @@ numexpr runs a fused expression through its virtual machine; on this project's 2
 machine a compiled loop over the same expression was 2.2x faster for the rho terms at 128^3
 (18 against 39 ms, one thread) and gave the same bits: the loop performs numexpr's operations
 in numexpr's order, without fast-math, so nothing is reassociated or contracted into FMAs
-(``tests/test_jit.py`` checks the model's terms, their fused sum, and every update text of the
-integrators, the coupled ones of the volume constraint included, bit for bit against numexpr;
-the fused right-hand side against the unfused one on two scenes).
+(``tests/test_jit.py`` checks, bit for bit against numexpr, the model's element-wise terms,
+each and fused, and every update and error text of the integrators, the volume constraint's
+coupled ones included; and the fused right-hand side against the unfused one on two scenes).
 
 Each kernel is generated as Python source from the expression text
 (:func:`phagompi.core.kernels.expressions.to_python`), written to the kernel cache
