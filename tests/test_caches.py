@@ -89,7 +89,7 @@ def _faked_reference(monkeypatch, tmp_path):
     """a_full with the reference run replaced by a counter (value 80 + the number of runs)."""
     runs = []
 
-    def fake(ref, comm, log, main_rhs=None):
+    def fake(ref, comm, log, main_rhs=None, signals=None):
         runs.append(1)
         return {"A_full": 80.0 + len(runs), "t": 20.0}
 

@@ -9,7 +9,7 @@ from phagompi.setup.scene import SceneError
 def _scripted(monkeypatch, outcomes):
     seen = []
 
-    def fake(ref, comm, log, main_rhs=None):
+    def fake(ref, comm, log, main_rhs=None, signals=None):
         seen.append(ref["numerics"]["reference_dt"])
         out = outcomes.pop(0)
         if isinstance(out, Exception):

@@ -135,8 +135,17 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     log(describe_scene(scene))
     full = {}
     if scene["numerics"]["reference"] == "auto":
-        for i in range(len(scene["particles"])):
-            full[i] = a_full(scene, i, comm, log=log)["A_full"]
+        flag = SignalFlag().install()       # a signal stops the reference too, its state kept
+        try:
+            for i in range(len(scene["particles"])):
+                full[i] = a_full(scene, i, comm, log=log, signals=flag)["A_full"]
+        except Interrupted as exc:
+            log(f"phagompi: the A_full reference was {exc}; what it computed is kept: the same "
+                "command goes on from it")
+            _status(out, comm, "interrupted")
+            return EXIT_INTERRUPTED
+        finally:
+            flag.restore()
     problem = build(scene, comm=comm, log=log)
     log(problem.grid.describe())
     if comm.Get_rank() == 0:

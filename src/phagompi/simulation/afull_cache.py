@@ -5,7 +5,8 @@ checksum matches and its parameters are the key's (so a damaged entry, or one mo
 another key, is computed again and replaced), and only from a private cache: the directory
 and the file this user's and not writable by group or others
 (:mod:`phagompi.core.kernels.cachedir`).  Rank 0 reads and writes it; the file is replaced
-atomically and written 0600.
+atomically and written 0600.  :class:`Partial` keeps the state of a reference run that a signal
+stopped, for the next run to go on from.
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ import hashlib
 import json
 import math
 import os
+
+import numpy
+from mpi4py import MPI
 
 from phagompi.core.errors import InputError
 from phagompi.core.kernels import cachedir
@@ -84,3 +88,78 @@ def store(path, key, entry, log):
         os.replace(tmp, path)
     except OSError as exc:
         log(f"warning: could not write the A_full cache {path}: {exc}")
+
+
+class Partial:
+    """What an interrupted reference run computed, kept for the next run to go on from:
+    ``DIR/r<rank>of<size>.npz`` (each rank's spectral blocks, allow_pickle off) and, once every
+    rank has written, ``DIR/complete.json`` (t, step, the overlap samples).  ``DIR`` is
+    ``$PHAGOMPI_CACHE/partial/<key>``, the key of the reference at its step
+    (:func:`phagompi.simulation.reference.cache_key`), so only the same reference at the same
+    step and rank count goes on from it; anything else, or a file that does not load, starts
+    afresh.  Collective over ``comm``."""
+
+    def __init__(self, directory, comm, log):
+        self.dir, self.comm, self.log = directory, comm, log
+        self.rank, self.size = comm.Get_rank(), comm.Get_size()
+        self._mine = directory / f"r{self.rank}of{self.size}.npz"
+
+    def _private(self):
+        _, why = cachedir.private(self.dir.parent)
+        return why or cachedir.private(self.dir)[1]
+
+    def restore(self, state, samples):
+        """Fill ``state`` (the local spectral arrays, in place) and ``samples`` (a list) from a
+        kept run; the Simulation's ``t0``/``step0`` as a dict ({} where there is none)."""
+        head = None
+        if self.rank == 0 and not self._private():
+            try:
+                head = json.loads((self.dir / "complete.json").read_text())
+                head = head if head.get("ranks") == self.size else None
+            except (OSError, ValueError, AttributeError):
+                head = None
+        head = self.comm.bcast(head, root=0)
+        if head is None:
+            return {}
+        ok = True
+        try:
+            with numpy.load(self._mine, allow_pickle=False) as f:
+                blocks = [f[f"s{i}"] for i in range(len(state))]
+            ok = all(b.shape == s.shape and b.dtype == s.dtype for b, s in zip(blocks, state))
+        except (OSError, ValueError, KeyError):
+            ok = False
+        if not self.comm.allreduce(ok, op=MPI.LAND):
+            self.log(f"A_full reference: the kept state in {self.dir} does not load; starting afresh")
+            return {}
+        for s, b in zip(state, blocks):
+            s[...] = b
+        samples[:] = [float(v) for v in head["samples"]]
+        self.log(f"A_full reference: going on from the state an interrupted run kept "
+                 f"(t = {head['t']:g} s, {self.dir})")
+        return {"t0": float(head["t"]), "step0": int(head["step"])}
+
+    def save(self, sim, samples):
+        """On a signal: every rank's blocks, then rank 0's ``complete.json``."""
+        why = self.comm.bcast(self._private() if self.rank == 0 else None, root=0)
+        if why:
+            self.log(f"A_full reference: not kept ({why})")
+            return
+        tmp = self.dir / f".r{self.rank}of{self.size}.tmp.npz"
+        numpy.savez(tmp, **{f"s{i}": numpy.asarray(s) for i, s in enumerate(sim.problem.state)})
+        os.replace(tmp, self._mine)
+        self.comm.Barrier()
+        if self.rank == 0:
+            text = json.dumps({"t": sim.t, "step": sim.step, "ranks": self.size,
+                               "samples": [float(v) for v in samples]})
+            (self.dir / ".complete.tmp").write_text(text)
+            os.replace(self.dir / ".complete.tmp", self.dir / "complete.json")
+            self.log(f"A_full reference: kept its state at t = {sim.t:g} s in {self.dir}; the "
+                     "next run goes on from it")
+        self.comm.Barrier()
+
+    def drop(self):
+        """Rank 0: the kept state is no longer needed (the reference ended)."""
+        if self.rank == 0 and self.dir.is_dir():
+            for f in self.dir.iterdir():
+                f.unlink(missing_ok=True)
+            self.dir.rmdir()

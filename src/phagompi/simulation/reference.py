@@ -57,7 +57,7 @@ from phagompi.physics.geometry import particle_shape, unit
 from phagompi.setup.scene import SceneError
 from phagompi.physics.static_fields import tanh_sphere
 from phagompi.core.timesteppers import SCHEMES, make_integrator
-from phagompi.simulation.afull_cache import CacheError, cache_refusal, cached_entry, store
+from phagompi.simulation.afull_cache import CacheError, Partial, cache_refusal, cached_entry, store
 from phagompi.simulation.callbacks import nonfinite_fields
 from phagompi.simulation.loop import Simulation
 from phagompi.simulation.schedules import Schedule
@@ -150,8 +150,11 @@ def grid_offset(center, dx):
     return out
 
 
-def a_full(scene, index, comm, log=None, use_cache=True):
-    """Overlap of the reference run for particle ``index``; dict with value and diagnostics."""
+def a_full(scene, index, comm, log=None, use_cache=True, signals=None):
+    """Overlap of the reference run for particle ``index``; dict with value and diagnostics.
+    ``signals`` (a :class:`~phagompi.simulation.signals.SignalFlag`, or None): a signal stops
+    the reference after its step with :class:`~phagompi.simulation.loop.Interrupted`, its state
+    kept for the next run (:class:`~phagompi.simulation.afull_cache.Partial`)."""
     log = log or (lambda *a: None)
     ref = reference_scene(scene, index)
     key, parts = cache_key(ref)
@@ -174,14 +177,14 @@ def a_full(scene, index, comm, log=None, use_cache=True):
     main_rhs = None
     if not SCHEMES[t["scheme"]].adaptive:
         main_rhs = round(t["t_end"] / t["dt"]) * SCHEMES[t["scheme"]].stages
-    entry = _run_with_retries(ref, comm, log, main_rhs)
+    entry = _run_with_retries(ref, comm, log, main_rhs, signals)
     entry["reference_dt"] = ref["numerics"]["reference_dt"]
     if use_cache and comm.Get_rank() == 0:
         store(path, key, dict(entry, parameters=parts), log)
     return entry
 
 
-def _run_with_retries(ref, comm, log, main_rhs=None):
+def _run_with_retries(ref, comm, log, main_rhs=None, signals=None):
     """run_reference at numerics.reference_dt; where that blows up, at dt/2, dt/4, ...
 
     A step too large for stability can also settle, finite, in a spurious state (measured: the
@@ -197,7 +200,7 @@ def _run_with_retries(ref, comm, log, main_rhs=None):
     for _ in range(HALVINGS + 1):
         dt = ref["numerics"]["reference_dt"]
         try:
-            entry = run_reference(ref, comm, log, main_rhs)
+            entry = run_reference(ref, comm, log, main_rhs, signals=signals)
         except NonFinite as exc:
             reason = str(exc)
             if blown is not None and same_time(blown[1], exc.t, blown[0]):
@@ -333,9 +336,9 @@ def _windows_left(values):
     return math.ceil(math.log(MAX_CORRECTION * abs(value) / abs(corr)) / math.log(r))
 
 
-def run_reference(ref, comm, log, main_rhs=None):
+def run_reference(ref, comm, log, main_rhs=None, signals=None):
     """One reference run at ``numerics.reference_dt``; ``main_rhs``: the right-hand sides of
-    the run it serves (for the ETA of both), or None."""
+    the run it serves (for the ETA of both), or None; ``signals``: as for :func:`a_full`."""
     problem = build(ref, comm=comm)
     grid, model = problem.grid, problem.model
     p = ref["particles"][0]
@@ -358,11 +361,20 @@ def run_reference(ref, comm, log, main_rhs=None):
     windows = 1                               # whole windows, the last one reaching t_max
     while windows * per_window * dt < t_max:
         windows += 1
-    sim = Simulation(problem, integ, windows * per_window * dt)
     action = _Windows(grid, body, t_max, log, f"A_full reference (dt {dt:g})", main_rhs)
+    kept = Partial(cache_dir() / "partial" / cache_key(ref)[0], grid.comm, log)
+    start = kept.restore(problem.state, action.overlaps)
+    sim = Simulation(problem, integ, windows * per_window * dt, signals=signals, **start)
     sim.add_callback(Schedule.steps(per_window), action, name="reference window")
     sim.add_callback(Schedule.steps(1), _BlowUpCheck(model.names), name="reference finite check")
-    sim.run()
+    sim.add_callback(None, lambda s: kept.save(s, action.overlaps), name="keep the reference",
+                     on_signal=True)
+    try:
+        sim.run()
+    except NonFinite:
+        kept.drop()
+        raise
+    kept.drop()
     overlaps, rho, value, correction, t = (action.overlaps, action.rho, action.value,
                                            action.correction, sim.t)
     rho_max = grid.max(rho)
