@@ -461,7 +461,9 @@ def run_case(sweep, case, action, comm, group=0):
                 try:
                     rc = resume_run(d, case.resumable, comm=comm)
                 except CheckpointError as exc:
-                    if "no valid checkpoint" not in str(exc):
+                    # no checkpoint, or a case stopped in its A_full reference (no rows yet;
+                    # the reference's state is kept in the cache): run it from the start
+                    if "no valid checkpoint" not in str(exc) and "no observables.csv" not in str(exc):
                         raise
                     print0(f"[sweep] {case.id}: {exc}; running it from the start", comm=comm)
                     rc = run_scene(sweep.base_source, case.overrides, d, overwrite=True, comm=comm)
