@@ -158,4 +158,4 @@ def test_phagompi_run_refuses_a_shared_cache_in_one_line(tmp_path, monkeypatch, 
     assert cli.main(["run", "demo", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"{cache}: writable by group or others" in err[0]
-    assert not (cache / "a_full.json").exists()
+    assert not (cache / "a_full.json").exists() and not (tmp_path / "o").exists()   # nothing written

@@ -187,6 +187,25 @@ def check_paths(args):
                 raise InputError(f"{name}: cannot be read (permission denied)")
 
 
+def check_cache(args):
+    """The cache refusals (InputError, one line) before a command that runs the model writes
+    anything: the kernel cache where compiled loops are on, the A_full cache for run and sweep."""
+    if args.command not in ("run", "resume", "sweep", "reduced-vs-3d", "bench"):
+        return
+    from phagompi import config
+    from phagompi.core.errors import InputError
+    from phagompi.core.kernels import jit
+    from phagompi.simulation import afull_cache
+
+    why = jit.cache_refusal() if jit.enabled() else None
+    if why is None and args.command in ("run", "sweep"):
+        why = afull_cache.cache_refusal(config.cache_dir() / "a_full.json")
+    if why:
+        hint = "" if "PHAGOMPI_CACHE" in why else (": it holds code that runs; set PHAGOMPI_CACHE "
+                                                    "to a directory of your own")
+        raise InputError(why + hint)
+
+
 THREADS_HELP = ("FFTW and numexpr threads per rank (= --set numerics.threads=T; default "
                 "$PHAGOMPI_THREADS, else 1)")
 
@@ -268,12 +287,13 @@ def main(argv=None):
     comm = MPI.COMM_WORLD
     try:
         check_paths(args)
+        check_cache(args)
         status = args.func(args)
         if status == 4 and comm.Get_size() > 1:
             # stopped by a signal, checkpoint written and files closed.  MPICH's mpirun, having
             # forwarded the signal, reports 0 for a plain exit; MPI_Abort hands the status to it
             # and to Open MPI's mpirun alike (both measured; each prints an abort notice).
-            print0(f"phagompi: exit status {status} (stopped by a signal, checkpoint written), "
+            print0(f"phagompi: exit status {status} (stopped by a signal, its state written), "
                    "handed to the launcher through MPI_Abort", file=sys.stderr)
             sys.stdout.flush()
             sys.stderr.flush()
