@@ -30,12 +30,13 @@ a step-size problem, and the ladder stops there with :class:`BlowUp` (exit statu
 spending minutes on each further halving.  A reference that fails on its geometry (its scene
 refused, the shell does not fit the box) is refused at once, at any step.  The reference must
 itself be sound: a bulk (rho_max >= 0.8), a volume within 1 % of V0, and a steady overlap;
-otherwise the scene is refused with the reason.  Results are cached on disk
-by every parameter they depend on (``$PHAGOMPI_CACHE``, default ``~/.cache/phagompi``), so a
-sweep does not repeat them; an entry is checked before use, and a cache others could write is
-refused (:mod:`phagompi.simulation.afull_cache`).  While it runs it says what it computes and why, and prints
-progress lines (at most one per 10 s of wall time) with its ETA and, for a fixed-dt run, the
-estimated cost of the run it serves.
+otherwise the scene is refused with the reason.  Results are cached on disk by every
+parameter they depend on (``$PHAGOMPI_CACHE``, default ``~/.cache/phagompi``), so a sweep does
+not repeat them; an entry is checked before use, a cache others could write is refused, and a
+signal stops the reference with its state kept for the next run
+(:mod:`phagompi.simulation.afull_cache`).  While it runs it says what it computes and why, and
+prints progress lines (at most one per 10 s of wall time) with its ETA and, for a fixed-dt run,
+the estimated cost of the run it serves.
 """
 
 from __future__ import annotations
@@ -44,7 +45,6 @@ import copy
 import hashlib
 import json
 import math
-import os
 import time
 from pathlib import Path
 
