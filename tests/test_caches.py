@@ -159,3 +159,27 @@ def test_phagompi_run_refuses_a_shared_cache_in_one_line(tmp_path, monkeypatch, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"{cache}: writable by group or others" in err[0]
     assert not (cache / "a_full.json").exists() and not (tmp_path / "o").exists()   # nothing written
+
+
+def test_a_kept_reference_state_is_used_only_whole(tmp_path):
+    """The state a signal kept (afull_cache.Partial) comes back exactly; blocks of another step
+    (a save cut short) or a file that does not load start the reference afresh."""
+    from types import SimpleNamespace
+
+    lines = []
+    kept = afull_cache.Partial(tmp_path / "partial" / "k", MPI.COMM_SELF, lines.append)
+    state = [np.arange(6.0).reshape(2, 3) + 1j, np.ones((2, 3), complex)]
+    sim = SimpleNamespace(problem=SimpleNamespace(state=state), t=2.5, step=50)
+    kept.save(sim, [70.0, 71.5])
+    into, samples = [np.zeros((2, 3), complex) for _ in state], []
+    assert kept.restore(into, samples) == {"t0": 2.5, "step0": 50}
+    assert all(np.array_equal(a, b) for a, b in zip(into, state)) and samples == [70.0, 71.5]
+    head = tmp_path / "partial" / "k" / "complete.json"
+    head.write_text(head.read_text().replace('"step": 50', '"step": 60'))
+    assert kept.restore([np.zeros((2, 3), complex) for _ in state], []) == {}
+    kept.save(sim, [70.0])
+    (tmp_path / "partial" / "k" / "r0of1.npz").write_bytes(b"PK\x03\x04 not a zip")
+    assert kept.restore([np.zeros((2, 3), complex) for _ in state], []) == {}
+    assert any("does not load" in line for line in lines)
+    kept.drop()
+    assert not (tmp_path / "partial" / "k").exists()

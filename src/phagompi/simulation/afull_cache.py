@@ -15,6 +15,7 @@ import hashlib
 import json
 import math
 import os
+import zipfile
 
 import numpy
 from mpi4py import MPI
@@ -92,8 +93,9 @@ def store(path, key, entry, log):
 
 class Partial:
     """What an interrupted reference run computed, kept for the next run to go on from:
-    ``DIR/r<rank>of<size>.npz`` (each rank's spectral blocks, allow_pickle off) and, once every
-    rank has written, ``DIR/complete.json`` (t, step, the overlap samples).  ``DIR`` is
+    ``DIR/r<rank>of<size>.npz`` (each rank's spectral blocks and their step, allow_pickle off)
+    and, once every rank has written, ``DIR/complete.json`` (t, step, the overlap samples;
+    removed before the blocks are written again, so a save cut short is never used).  ``DIR`` is
     ``$PHAGOMPI_CACHE/partial/<key>``, the key of the reference at its step
     (:func:`phagompi.simulation.reference.cache_key`), so only the same reference at the same
     step and rank count goes on from it; anything else, or a file that does not load, starts
@@ -125,8 +127,9 @@ class Partial:
         try:
             with numpy.load(self._mine, allow_pickle=False) as f:
                 blocks = [f[f"s{i}"] for i in range(len(state))]
-            ok = all(b.shape == s.shape and b.dtype == s.dtype for b, s in zip(blocks, state))
-        except (OSError, ValueError, KeyError):
+                ok = int(f["step"]) == head["step"]          # this rank's blocks are of that step
+            ok = ok and all(b.shape == s.shape and b.dtype == s.dtype for b, s in zip(blocks, state))
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             ok = False
         if not self.comm.allreduce(ok, op=MPI.LAND):
             self.log(f"A_full reference: the kept state in {self.dir} does not load; starting afresh")
@@ -144,8 +147,12 @@ class Partial:
         if why:
             self.log(f"A_full reference: not kept ({why})")
             return
+        if self.rank == 0:                   # no complete.json while the blocks change
+            (self.dir / "complete.json").unlink(missing_ok=True)
+        self.comm.Barrier()
         tmp = self.dir / f".r{self.rank}of{self.size}.tmp.npz"
-        numpy.savez(tmp, **{f"s{i}": numpy.asarray(s) for i, s in enumerate(sim.problem.state)})
+        numpy.savez(tmp, step=sim.step,
+                    **{f"s{i}": numpy.asarray(s) for i, s in enumerate(sim.problem.state)})
         os.replace(tmp, self._mine)
         self.comm.Barrier()
         if self.rank == 0:
