@@ -139,6 +139,9 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
         try:
             for i in range(len(scene["particles"])):
                 full[i] = a_full(scene, i, comm, log=log, signals=flag)["A_full"]
+            seen = comm.allreduce(flag.seen(), op=MPI.MAX)   # after the reference's last step
+            if seen:
+                raise Interrupted(f"stopped by {flag.name(seen)} at its end (its A_full cached)")
         except Interrupted as exc:
             log(f"phagompi: the A_full reference was {exc}; what it computed is kept: the same "
                 "command goes on from it")
