@@ -80,8 +80,20 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     log(describe_scene(scene))
     full = {}
     if scene["numerics"]["reference"] == "auto":
-        for i in range(len(scene["particles"])):
-            full[i] = a_full(scene, i, comm, log=log)["A_full"]
+        flag = SignalFlag().install()       # a signal stops the reference too, its state kept
+        try:
+            for i in range(len(scene["particles"])):
+                full[i] = a_full(scene, i, comm, log=log, signals=flag)["A_full"]
+            seen = comm.allreduce(flag.seen(), op=MPI.MAX)   # after the reference's last step
+            if seen:
+                raise Interrupted(f"stopped by {flag.name(seen)} at its end (its A_full cached)")
+        except Interrupted as exc:
+            log.stop(f"the A_full reference was {exc}; what it computed is kept: the same "
+                     "command goes on from it")
+            rundir.set_status("interrupted", comm)
+            return EXIT_INTERRUPTED
+        finally:
+            flag.restore()
     problem = build(scene, comm=comm, log=log)
     log(problem.grid.describe())
     rundir.write_scene(to_toml(scene), comm)

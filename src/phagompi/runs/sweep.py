@@ -167,6 +167,8 @@ def run_case(sweep, case, action, comm, group=0):
     try:
         try:
             rc = None
+            if action == "resume" and not d.is_run():
+                action = "run"      # stopped in its A_full reference (kept in the cache): no rows
             if action == "resume":
                 try:
                     rc = resume_run(d.path, case.resumable, comm=comm)
