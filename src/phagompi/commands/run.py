@@ -129,15 +129,16 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     log = Logger(comm, out / "run.log")
     log(f"phagompi {__version__}, {comm.Get_size()} rank(s)")
     log(describe_scene(scene))
-    full = {}
+    full, errors = {}, {}
     if scene["numerics"]["reference"] == "auto":
         for i in range(len(scene["particles"])):
-            full[i] = a_full(scene, i, comm, log=log)["A_full"]
+            entry = a_full(scene, i, comm, log=log)
+            full[i], errors[i] = entry["A_full"], entry.get("A_full_error")
     problem = build(scene, comm=comm, log=log)
     log(problem.grid.describe())
     if comm.Get_rank() == 0:
         (out / "scene.toml").write_text(to_toml(scene))
-    return _execute(problem, out, full, log)
+    return _execute(problem, out, full, log, errors=errors)
 
 
 def resume_run(directory, overrides=(), checkpoint=None, comm=None):
@@ -169,9 +170,10 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
         f"(t = {float(header['t']):g} s, step {int(header['step'])}, written on "
         f"{int(header['ranks'])} rank(s))")
     full = {int(k): v for k, v in json.loads(header["a_full"]).items()}
+    errors = {int(k): v for k, v in json.loads(header.get("a_full_error", "{}")).items()}
     if comm.Get_rank() == 0:
         (out / "scene.toml").write_text(to_toml(scene))
-    return _execute(problem, out, full, log, header=header)
+    return _execute(problem, out, full, log, header=header, errors=errors)
 
 
 RESUMABLE_TEXT = "a resume may change only time.t_end, time.progress_every, numerics.threads and output.*"
@@ -252,11 +254,11 @@ class Progress:
 
 class Checkpointer:
     """Action: a checkpoint of the run in ``out`` (see :mod:`phagompi.io.checkpoint`), with
-    what a resume needs besides the fields: A_full, the rows of observables.csv to keep, the
-    snapshot count and the step-size controller's next dt."""
+    what a resume needs besides the fields: A_full (and its estimated error), the rows of
+    observables.csv to keep, the snapshot count and the step-size controller's next dt."""
 
-    def __init__(self, out, keep, full, output, snapshots):
-        self.out, self.keep, self.full = out, keep, full
+    def __init__(self, out, keep, full, output, snapshots, errors=None):
+        self.out, self.keep, self.full, self.errors = out, keep, full, errors or {}
         self.output, self.snapshots = output, snapshots
         self.written = 0
 
@@ -264,6 +266,7 @@ class Checkpointer:
         self.written += 1
         hook = _checkpoint_fault(self.written) if _checkpoint_fault is not None else None
         extra = {"a_full": json.dumps({str(k): v for k, v in self.full.items()}),
+                 "a_full_error": json.dumps({str(k): v for k, v in self.errors.items()}),
                  "snapshots": self.snapshots.index if self.snapshots is not None else 0}
         if sim.adaptive:
             extra["dt_next"] = sim.integrator.dt_next      # the step-size controller's state
@@ -283,7 +286,7 @@ def integrator_for(problem):
                            tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"])
 
 
-def make_simulation(problem, out, full, log, header=None, signals=None):
+def make_simulation(problem, out, full, log, header=None, signals=None, errors=None):
     """The Simulation of a run in ``out``, every output attached as a callback.
 
     The integrator is the scene's ``time.scheme``; the callbacks, in order: the finite check,
@@ -313,7 +316,7 @@ def make_simulation(problem, out, full, log, header=None, signals=None):
         snapshots.resume(int(header.get("snapshots", 0)) if header is not None else 0)
         sim.add_callback(Schedule.time(o["snapshot_every"], key="output.snapshot_every"),
                          snapshots, name="snapshots", initial=True)
-    ckpt = Checkpointer(out, o["checkpoint_keep"], full, output, snapshots)
+    ckpt = Checkpointer(out, o["checkpoint_keep"], full, output, snapshots, errors)
     every = o["checkpoint_every"]
     sim.add_callback(Schedule.time(every, key="output.checkpoint_every") if every > 0 else None,
                      ckpt, name="output.checkpoint_every", final=True, on_signal=True)
@@ -325,7 +328,7 @@ def make_simulation(problem, out, full, log, header=None, signals=None):
     return sim
 
 
-def _execute(problem, out, full, log, header=None):
+def _execute(problem, out, full, log, header=None, errors=None):
     t = problem.scene["time"]
     t0 = float(header["t"]) if header is not None else 0.0
     if t0 >= t["t_end"] - 1e-9 * max(1.0, t["t_end"]):
@@ -334,7 +337,7 @@ def _execute(problem, out, full, log, header=None):
     comm = problem.grid.comm
     flag = SignalFlag().install()
     try:
-        sim = make_simulation(problem, out, full, log, header, signals=flag)
+        sim = make_simulation(problem, out, full, log, header, signals=flag, errors=errors)
         wall0 = time.perf_counter()
         _status(out, comm, "running")
         sim.run()

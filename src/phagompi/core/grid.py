@@ -233,23 +233,32 @@ class Grid:
         """An uninitialised local spectral array (for outputs written whole)."""
         return self._fft.empty(self.spectral_local_shape, self.complex_dtype, False)
 
-    def coordinates(self, layout=None):
-        """Local point coordinates ``(x, y, z)`` in microns, broadcastable to the local block."""
+    def coordinates(self, layout=None, shift=None):
+        """Local point coordinates ``(x, y, z)`` in microns, broadcastable to the local block.
+
+        ``shift`` (whole grid points per axis): point ``i`` gets the coordinate of point
+        ``(i - shift) mod n``, bit for bit, so that a field of them is the unshifted one moved by
+        ``shift`` points."""
         layout = self.physical if layout is None else layout
         out = []
         for axis in range(3):
             sl = layout.slices[axis]
-            c = numpy.arange(sl.start, sl.stop, dtype=numpy.float64) * layout.dx[axis]
+            if shift is None:
+                c = numpy.arange(sl.start, sl.stop, dtype=numpy.float64) * layout.dx[axis]
+            else:
+                idx = (numpy.arange(sl.start, sl.stop) - int(shift[axis])) % layout.global_shape[axis]
+                c = idx.astype(numpy.float64) * layout.dx[axis]
             shape = [1, 1, 1]
             shape[axis] = c.size
             out.append(self.backend.from_host(c.reshape(shape).astype(self.real_dtype)))
         return tuple(out)
 
-    def offsets(self, center, layout=None):
+    def offsets(self, center, layout=None, shift=None):
         """Minimum-image offsets ``(x - c)`` of the local points from ``center``: periodic, so
-        that a body's field is the same whichever whole number of cells it is shifted by."""
+        that a body's field is the same whichever whole number of cells it is shifted by
+        (``shift``: see :meth:`coordinates`)."""
         out = []
-        for axis, c in enumerate(self.coordinates(layout)):
+        for axis, c in enumerate(self.coordinates(layout, shift)):
             L = self.lengths[axis]
             d = c - float(center[axis])
             out.append(d - L * self.xp.round(d / L))

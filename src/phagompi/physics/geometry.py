@@ -6,6 +6,11 @@ appendix A of the paper relaxes into a smooth static phase field, and its suppor
 ``extent(e)``: how far its surface reaches from its centre along the unit vector ``e``, used
 to place it touching the cell.
 
+Each shape also gives ``fourier(kx, ky, kz)``: the Fourier transform ``Int_body exp(-i k.x) dx``
+of its continuum indicator about its centre (sphere and spheroid in closed form, the
+spherocylinder's caps by Gauss-Legendre quadrature), from which the ``smooth`` static fields
+start (:mod:`phagompi.physics.static_fields`).
+
 Placement ("touching the cell at polar angle theta"): the contact direction is
 ``e = (sin t cos f, sin t sin f, cos t)`` from the cell centre (theta from +z, phi the azimuth);
 ``contact = tip | bottom`` puts the symmetry axis along ``e`` (prolate tip first, oblate flat
@@ -44,6 +49,34 @@ def _axial(dx, dy, dz, axis):
     return s, dx * dx + dy * dy + dz * dz - s * s
 
 
+def _ball(q):
+    """3 j1(q) / q: the Fourier transform of the unit ball over its volume (1 at q = 0)."""
+    q = numpy.asarray(q, dtype=float)
+    small = q < 1e-2
+    qs = numpy.where(small, 1.0, q)
+    exact = 3.0 * (numpy.sin(qs) - qs * numpy.cos(qs)) / qs ** 3
+    q2 = q * q
+    return numpy.where(small, 1.0 - q2 / 10.0 + q2 * q2 / 280.0, exact)
+
+
+def _disc(q):
+    """2 J1(q) / q: the Fourier transform of the unit disc over its area (1 at q = 0)."""
+    from scipy.special import j1
+    q = numpy.asarray(q, dtype=float)
+    small = q < 1e-4
+    qs = numpy.where(small, 1.0, q)
+    return numpy.where(small, 1.0 - q * q / 8.0, 2.0 * j1(qs) / qs)
+
+
+def _k_axial(kx, ky, kz, axis):
+    """(k_par, k_perp) of the wavevector relative to the unit ``axis``."""
+    kp = kx * axis[0] + ky * axis[1] + kz * axis[2]
+    return kp, numpy.sqrt(numpy.maximum(kx * kx + ky * ky + kz * kz - kp * kp, 0.0))
+
+
+CAP_NODES = 48   # Gauss-Legendre nodes over a spherocylinder cap (integrand analytic in s)
+
+
 @dataclass
 class Sphere:
     center: numpy.ndarray
@@ -54,6 +87,9 @@ class Sphere:
 
     def extent(self, e):
         return self.radius
+
+    def fourier(self, kx, ky, kz):
+        return self.volume * _ball(numpy.sqrt(kx * kx + ky * ky + kz * kz) * self.radius)
 
     def bounding_radius(self):
         return self.radius
@@ -79,6 +115,10 @@ class Spheroid:
     def extent(self, e):
         cos2 = float(numpy.dot(unit(e), self.axis)) ** 2
         return math.sqrt(self.a ** 2 * (1.0 - cos2) + self.c ** 2 * cos2)
+
+    def fourier(self, kx, ky, kz):
+        kp, kq = _k_axial(kx, ky, kz, self.axis)      # the unit ball under x = A y
+        return self.volume * _ball(numpy.sqrt((self.a * kq) ** 2 + (self.c * kp) ** 2))
 
     def bounding_radius(self):
         return max(self.a, self.c)
@@ -106,6 +146,19 @@ class Spherocylinder:
     def extent(self, e):
         return self.radius + 0.5 * self.length * abs(float(numpy.dot(unit(e), self.axis)))
 
+    def fourier(self, kx, ky, kz):
+        """The cylinder in closed form, plus the two half-ball caps (mirror images, so their
+        sum is real): 2 Int_0^r pi rho(s)^2 disc(k_perp rho) cos(k_par (L/2 + s)) ds."""
+        kp, kq = _k_axial(kx, ky, kz, self.axis)
+        r, h = self.radius, 0.5 * self.length
+        out = math.pi * r * r * self.length * _disc(kq * r) * numpy.sinc(kp * h / math.pi)
+        nodes, weights = numpy.polynomial.legendre.leggauss(CAP_NODES)
+        for x, w in zip(nodes, weights):
+            s = 0.5 * r * (x + 1.0)
+            rho2 = r * r - s * s
+            out = out + (w * r * math.pi * rho2) * _disc(kq * math.sqrt(rho2)) * numpy.cos(kp * (h + s))
+        return out
+
     def bounding_radius(self):
         return self.radius + 0.5 * self.length
 
@@ -123,6 +176,13 @@ class Substrate:
 
     def inside(self, dx, dy, dz):
         return (dz >= 0) & (dz < self.height)
+
+    def fourier(self, kx, ky, kz, lengths):
+        """Of the slab 0 <= z < height (about z = 0), per box: nonzero only at kx = ky = 0."""
+        h = self.height
+        kzs = numpy.where(kz == 0, 1.0, kz)
+        f = numpy.where(kz == 0, h, (1.0 - numpy.exp(-1j * kzs * h)) / (1j * kzs))
+        return numpy.where((kx == 0) & (ky == 0), lengths[0] * lengths[1] * f, 0.0)
 
 
 def particle_shape(p, center):

@@ -18,7 +18,15 @@ from __future__ import annotations
 
 import math
 
+import numpy
+
 from phagompi.physics.terms import double_well
+
+STATIC_INITS = ("smooth", "pixel")   # numerics.static_init: how a body's field starts
+# ``smooth``: the heat kernel's factor at the Nyquist wavenumber at tau_0.  Measured (r_p 3 at
+# dx 0.8, Int Phi rho of a probe cell, moved by 0 to 0.5 dx): 1e-6 gives a spread of 5e-6 but
+# a field 1.9 % off the dx 0.2 one (the reaction left out for 1.79 s); 0.3: 2.6e-5 and 1e-4
+SMOOTH_EPS = 0.3
 
 
 def interface_width(D):
@@ -37,6 +45,50 @@ def relax_indicator(grid, ops, indicator, D, t_relax, dt):
     steps = int(round(t_relax / dt)) if t_relax > 0 else 0
     if steps == 0:
         return phi
+    return _relax(grid, ops, phi, phi_hat, D, t_relax, steps)
+
+
+def prediffusion_time(grid, D, t_relax):
+    """tau_0 of ``smooth``: how long the continuum body is diffused before the relaxation
+    takes over, min(t_relax, ln(1/SMOOTH_EPS) dx^2 / (pi^2 D)): the heat kernel damps the
+    grid's Nyquist modes to SMOOTH_EPS (0.156 s at dx 0.8, D 0.5)."""
+    dx = max(grid.physical.dx)
+    return min(t_relax, math.log(1.0 / SMOOTH_EPS) * dx * dx / (math.pi ** 2 * D))
+
+
+def smooth_field(grid, ops, shape, D, t_relax, dt, shift=None):
+    """The ``smooth`` static field of ``shape`` (module docstring): its continuum indicator's
+    Fourier coefficients on the grid's modes, diffused exactly for tau_0, then relaxed for
+    t_relax - tau_0 like :func:`relax_indicator`.  ``shift``: whole grid points by which the
+    body is moved from ``shape.center`` (the A_full reference)."""
+    k = [grid.backend.to_host(kk).astype(numpy.float64) for kk in grid.k]
+    center = numpy.asarray(shape.center, dtype=float)
+    if shift is not None:
+        center = center + numpy.asarray(shift, dtype=float) * numpy.asarray(grid.dx)
+    if hasattr(shape, "height"):             # the substrate: a slab per box
+        f = shape.fourier(*k, grid.lengths)
+    else:
+        f = shape.fourier(*k)
+    tau0 = prediffusion_time(grid, D, t_relax)
+    k2 = k[0] ** 2 + k[1] ** 2 + k[2] ** 2
+    phase = numpy.exp(-1j * (k[0] * center[0] + k[1] * center[1] + k[2] * center[2]))
+    coef = f * phase * numpy.exp(-D * tau0 * k2) / grid.volume
+    for axis, n in enumerate(grid.shape):    # the Nyquist modes: a real field has none
+        if n % 2 == 0:
+            m = numpy.rint(k[axis] * grid.lengths[axis] / (2.0 * math.pi))
+            coef = numpy.where(numpy.abs(m) == n // 2, 0.0, coef)
+    phi_hat = grid.backend.from_host(numpy.ascontiguousarray(coef, dtype=grid.complex_dtype))
+    phi = grid.backward(phi_hat)
+    phi_hat = grid.forward(phi)              # the forward transform's own mask (2/3)
+    left = t_relax - tau0
+    steps = int(round(left / dt)) if left > 0 else 0
+    if steps == 0:
+        return grid.backward(phi_hat, phi)
+    return _relax(grid, ops, phi, phi_hat, D, left, steps)
+
+
+def _relax(grid, ops, phi, phi_hat, D, t_relax, steps):
+    """``steps`` steps of the volume-exact relaxation over ``t_relax``; ``phi`` is scratch."""
     h = t_relax / steps
     prop = ops.diffusion_propagator(D, h)
     for _ in range(steps):

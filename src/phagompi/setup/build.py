@@ -12,7 +12,8 @@ from phagompi.physics.model import Body, Parameters, PhagocytosisModel
 from phagompi.core.operators import Operators
 from phagompi.setup.preflight import cell_center as _cell_center, check_inside, half_extents
 from phagompi.setup.scene import SceneError
-from phagompi.physics.static_fields import interface_width, relax_indicator, tanh_sphere
+from phagompi.physics.static_fields import (interface_width, relax_indicator, smooth_field,
+                                            tanh_sphere)
 
 
 @dataclass
@@ -38,10 +39,34 @@ def cell_center_of(scene, grid):
     return _cell_center(scene, grid.lengths)
 
 
-def _indicator(grid, shape):
-    """The 0/1 step function of ``shape`` on the physical layout (periodic offsets)."""
-    inside = shape.inside(*grid.offsets(shape.center))
+def _indicator(grid, shape, shift=None):
+    """The 0/1 step function of ``shape`` on the physical layout (periodic offsets), moved by
+    ``shift`` whole grid points (as an index: the unmoved one rolled, bit for bit)."""
+    inside = shape.inside(*grid.offsets(shape.center, shift=_physical_shift(grid, shift)))
     return grid.xp.broadcast_to(inside, grid.physical.shape)
+
+
+def _physical_shift(grid, shift):
+    """``shift`` (points of the grid) in points of the physical layout (padded with 3/2)."""
+    if shift is None or not any(shift):
+        return None
+    out = []
+    for s, n, pn in zip(shift, grid.shape, grid.physical.global_shape):
+        if (int(s) * pn) % n:
+            raise ValueError(f"a shift by {list(shift)} grid points is no whole number of points "
+                             f"of the padded grid {list(grid.physical.global_shape)}")
+        out.append(int(s) * pn // n)
+    return out
+
+
+def static_field(scene, grid, ops, shape, D, shift=None):
+    """A body's static field: ``numerics.static_init`` ``pixel`` (appendix A: the relaxed step
+    function) or ``smooth`` (the continuum body, :func:`smooth_field`)."""
+    m = scene["model"]
+    if scene["numerics"]["static_init"] == "pixel":
+        return relax_indicator(grid, ops, _indicator(grid, shape, shift), D,
+                               m["static_relax_time"], m["static_dt"])
+    return smooth_field(grid, ops, shape, D, m["static_relax_time"], m["static_dt"], shift)
 
 
 def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static=None):
@@ -57,13 +82,11 @@ def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static
     if static and name in static:
         phi, psi = static[name]
     else:
-        indicator = _indicator(grid, shape)
-        phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["static_relax_time"],
-                              m["static_dt"])
+        shift = p.get("grid_shift")           # the A_full reference: the run's body, moved
+        phi = static_field(scene, grid, ops, shape, m["D_phi"], shift)
         psi = phi
         if p["D_psi"] is not None and p["D_psi"] != m["D_phi"]:
-            psi = relax_indicator(grid, ops, indicator, p["D_psi"], m["static_relax_time"],
-                                  m["static_dt"])
+            psi = static_field(scene, grid, ops, shape, p["D_psi"], shift)
     return Body(name=name, kind="particle", Phi=phi, Psi=psi, kappa=p["kappa"],
                 beta=p["beta"], lam=m["lambda"], appear_time=p["appear_time"], index=index)
 
@@ -73,9 +96,7 @@ def make_substrate_body(scene, grid, ops, static=None):
     if static and "substrate" in static:
         phi = static["substrate"][0]
     else:
-        indicator = _indicator(grid, Substrate(s["height"]))
-        phi = relax_indicator(grid, ops, indicator, m["D_phi"], m["static_relax_time"],
-                              m["static_dt"])
+        phi = static_field(scene, grid, ops, Substrate(s["height"]), m["D_phi"])
     return Body(name="substrate", kind="substrate", Phi=phi, Psi=phi, kappa=s["kappa"], beta=s["beta"],
                 lam=s["lambda"])
 

@@ -21,6 +21,7 @@ from phagompi.core.backend import BACKENDS, DTYPES
 from phagompi.core.fft import DECOMPOSITIONS
 from phagompi.core.grid import DEALIAS_MODES
 from phagompi.core.timesteppers import SCHEMES
+from phagompi.physics.static_fields import STATIC_INITS
 
 
 
@@ -88,6 +89,8 @@ SECTIONS = {
                     "(default $PHAGOMPI_THREADS, else 1)"),
         "constraint": ("choice", "implicit", ("implicit", "explicit"), None,
                        "volume constraint: linearly implicit (no step limit) or explicit"),
+        "static_init": ("choice", "smooth", STATIC_INITS, None, "how the static fields start: "
+                        "the continuum body (smooth) or the paper's step function (pixel)"),
         "reference": ("choice", "auto", ("auto", "none"), None, "A_full reference run"),
         "reference_t_max": ("num", 200.0, 0.0, 1e5, "longest reference run, s"),
         "reference_dt": ("num", 0.02, 1e-6, 10.0, "time step of the reference run (ETDRK2), s"),

@@ -56,7 +56,8 @@ from phagompi.simulation.schedules import Schedule
 
 WINDOW = 5.0           # s between overlap samples
 T_MIN = 20.0           # s: no reference stops earlier
-MAX_CORRECTION = 0.02  # accept once the extrapolated remainder is below 2 % of the value
+MAX_CORRECTION = 0.02  # accept once the extrapolated remainder is below 2 % of the value ...
+A_FULL_TOL = 1e-4      # ... and the estimated error of the extrapolated limit below 1e-4 of it
 MIN_RHO_MAX = 0.8     # r_p 11 in r_c 14 (Fig. 1B) has a shell of rho_max 0.87 at dx 0.8 (measured)
 MAX_VOLUME_ERROR = 0.01
 HALVINGS = 5           # a reference that goes non-finite is retried with dt/2, dt/4, ...
@@ -74,23 +75,29 @@ def cache_dir():
 
 def reference_scene(scene, index):
     """The reference scene of particle ``index``: that particle alone, with the cell centred on
-    it, at the run's place shifted by whole grid points to the box centre (so its step function
-    is the run's)."""
+    it, the run's body moved by whole grid points to the box centre.
+
+    The particle keeps the run's centre and gets ``grid_shift``, the whole grid points by which
+    the build moves its field (an index shift: the run's field rolled, bit for bit for the
+    step function); the cell is centred on the moved centre."""
     _, shapes = placed_bodies(scene)
     p = copy.deepcopy(scene["particles"][index])
     ref = copy.deepcopy(scene)
     ref["substrate"]["enabled"] = False
     n, dx = ref["grid"]["n"], ref["grid"]["dx"]
     box_centre = [0.5 * ni * dx for ni in n]
+    # with 3/2 dealiasing the shift must be whole points of the padded grid too: even
+    step = 2 if ref["numerics"]["dealias"] == "3/2" else 1
     if index in shapes:
-        # the run's place shifted by whole grid points to the box centre: the same step function
-        centre = [float(c + dx * round((b - c) / dx)) for c, b in zip(shapes[index].center, box_centre)]
+        centre = [float(c) for c in shapes[index].center]
+        shift = [step * int(round((b - c) / (dx * step))) for c, b in zip(centre, box_centre)]
         axis = list(shapes[index].axis) if hasattr(shapes[index], "axis") else p["axis"]
     else:                                       # presented later: its place is not known yet
-        centre = box_centre
+        centre, shift = box_centre, [0, 0, 0]
         axis = p["axis"]
-    ref["cell"]["center"] = list(centre)
+    ref["cell"]["center"] = [c + s * dx for c, s in zip(centre, shift)]
     p["center"] = list(centre)
+    p["grid_shift"] = shift
     p["axis"] = [float(a) + 0.0 for a in unit(axis)] if axis is not None else [0.0, 0.0, 1.0]
     p.update(appear_time=0.0, theta=0.0, phi=0.0, gap=0.0, contact="tip")
     ref["particles"] = [p]
@@ -102,12 +109,15 @@ def cache_key(ref):
     parts = {
         "grid": ref["grid"], "model": ref["model"], "cell_radius": ref["cell"]["radius"],
         "numerics": {k: ref["numerics"][k] for k in ("dtype", "dealias", "reference_t_max",
-                                                      "reference_dt")},
+                                                      "reference_dt", "static_init")},
         "particle": {k: p[k] for k in ("shape", "radius", "semi_axes", "length", "axis", "kappa",
                                        "beta", "D_psi")},
         # the step function depends on the centre relative to the grid points only
         "grid_offset": grid_offset(p["center"], ref["grid"]["dx"]),
-        "version": 5,
+        # the step function depends on the exact centre (lattice points on its surface)
+        "center": [repr(float(c)) for c in p["center"]] if ref["numerics"]["static_init"] == "pixel"
+        else None,
+        "version": 6,
     }
     text = json.dumps(parts, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20], parts
@@ -141,7 +151,8 @@ def a_full(scene, index, comm, log=None, use_cache=True):
     if use_cache:
         entry = comm.bcast(_load_cache(path).get(key) if comm.Get_rank() == 0 else None, root=0)
         if entry is not None:
-            log(f"A_full of particle {index}: {entry['A_full']:.6g} (cached, {path})")
+            log(f"A_full of particle {index}: {entry['A_full']:.6g}, {error_text(entry)} "
+                f"(cached, {path})")
             return entry
     t = scene["time"]
     log(f"A_full of particle {index}: computing the overlap at full engulfment, by which A(t) is "
@@ -207,6 +218,20 @@ def _run_with_retries(ref, comm, log, main_rhs=None):
                      "numerics.reference_dt or refine grid.dx")
 
 
+def limit_error(limits):
+    """Estimated error of the last extrapolated limit, from the extrapolated limits of the
+    successive windows: the last change plus the geometric tail of those to come,
+    |d_n| / (1 - q), q = |d_n / d_(n-1)| (at most 0.9); infinite before two changes are known."""
+    finite = [v for v in limits if math.isfinite(v)]
+    if len(finite) < 3:
+        return math.inf
+    d1, d2 = finite[-2] - finite[-3], finite[-1] - finite[-2]
+    if d2 == 0.0:
+        return 0.0
+    q = min(abs(d2 / d1), 0.9) if d1 != 0.0 else 0.9
+    return abs(d2) / (1.0 - q)
+
+
 def _extrapolate(values):
     """Aitken extrapolation of an exponential approach from the last three samples.
 
@@ -233,8 +258,8 @@ class _Windows:
     def __init__(self, grid, body, t_max, log, label, main_rhs):
         self.grid, self.body, self.t_max, self.log, self.label = grid, body, t_max, log, label
         self.main_rhs = main_rhs
-        self.overlaps, self.rho = [], None
-        self.value, self.correction = math.nan, math.inf
+        self.overlaps, self.limits, self.rho = [], [], None
+        self.value, self.correction, self.error = math.nan, math.inf, math.inf
         self._printed = -math.inf
 
     def __call__(self, sim):
@@ -244,7 +269,10 @@ class _Windows:
         self.rho = g.backward(sim.problem.state[0])
         self.overlaps.append(g.integral(self.body.Phi * self.rho))
         self.value, self.correction = _extrapolate(self.overlaps)
-        done = t >= T_MIN and abs(self.correction) <= MAX_CORRECTION * abs(self.value)
+        self.limits.append(self.value if math.isfinite(self.correction) else math.nan)
+        self.error = limit_error(self.limits)
+        done = (t >= T_MIN and abs(self.correction) <= MAX_CORRECTION * abs(self.value)
+                and self.error <= A_FULL_TOL * abs(self.value))
         if done:
             sim.stop()
         now = time.perf_counter()
@@ -281,6 +309,12 @@ def _windows_left(values):
     return math.ceil(math.log(MAX_CORRECTION * abs(value) / abs(corr)) / math.log(r))
 
 
+def error_text(entry):
+    """``error +- 0.0012 (1.6e-05 relative)``: A_full's estimated extrapolation error."""
+    err = entry.get("A_full_error", math.inf)
+    return f"error +- {err:.2g} ({err / abs(entry['A_full']):.2g} relative)"
+
+
 def run_reference(ref, comm, log, main_rhs=None):
     """One reference run at ``numerics.reference_dt``; ``main_rhs``: the right-hand sides of
     the run it serves (for the ETA of both), or None."""
@@ -315,10 +349,14 @@ def run_reference(ref, comm, log, main_rhs=None):
     rho_max = grid.max(rho)
     vol_err = abs(grid.integral(rho) - V0) / V0
     entry = {"A_full": value, "overlap_last": overlaps[-1], "t": t, "rho_max": rho_max,
-             "volume_error": vol_err, "extrapolation": correction}
+             "volume_error": vol_err, "extrapolation": correction,
+             "A_full_error": action.error}
     log(f"A_full reference: overlap {overlaps[-1]:.6g} at t = {t:g} s, extrapolated {value:.6g} "
-        f"({100 * correction / value:+.2f} %), rho_max {rho_max:.3f}, volume error {100 * vol_err:.2f} %, "
-        f"{time.perf_counter() - sim.wall_start:.1f} s wall")
+        f"({100 * correction / value:+.2f} %), {error_text(entry)}, rho_max {rho_max:.3f}, "
+        f"volume error {100 * vol_err:.2f} %, {time.perf_counter() - sim.wall_start:.1f} s wall")
+    if not action.error <= A_FULL_TOL * abs(value):
+        log(f"warning: A_full's extrapolation error is above {A_FULL_TOL:g} of it at "
+            f"numerics.reference_t_max = {t_max:g} s: raise it for a more accurate A")
     if rho_max < MIN_RHO_MAX:
         raise SceneError(f"reference run for A_full: the cell around the particle has no bulk "
                          f"(rho_max {rho_max:.3f} < {MIN_RHO_MAX}); the shell is thinner than the "
