@@ -1,16 +1,19 @@
 """Static phase fields of the bodies (appendix A of the paper) and the cell's initial profile.
 
-A body's field Phi starts as the pixel-wise step function of its shape and is relaxed for a
-time ``t_relax`` (the paper: 2 s) with the volume-conserving Allen-Cahn dynamics
+A body's field Phi starts (``numerics.static_init``, STATIC_INITS) as the pixel-wise step
+function of its shape (``pixel``, the paper's) or as the continuum body (``smooth``, the
+default: :func:`smooth_field`, whose volume is the body's and whose field moves with the body
+by any fraction of a grid spacing), and is relaxed for a time ``t_relax`` (the paper: 2 s)
+with the volume-conserving Allen-Cahn dynamics
 
     dPhi/dt = D_Phi Lap Phi - Phi (1 - Phi) (delta - Phi),
 
 at fixed volume: delta = Int Phi^2 (1 - Phi) / Int Phi (1 - Phi) makes the reaction term
-integrate to zero, and diffusion conserves the mean, so Int Phi stays the volume of the step
-function exactly (a penalty mu (Int Phi - V) with the cell's mu = 0.02 let an r = 2 particle
-lose 17 % of its volume in 2 s: measured).  Diffusion exact in Fourier space, the rest explicit
+integrate to zero, and diffusion conserves the mean, so Int Phi stays the volume it starts
+with exactly (a penalty mu (Int Phi - V) with the cell's mu = 0.02 let an r = 2 particle lose
+17 % of its volume in 2 s: measured).  Diffusion exact in Fourier space, the rest explicit
 (step ``dt``).  The result is then frozen.  Psi, the actin-nucleation field, is the same array
-as Phi unless the scene gives the body its own D_psi: then the step function is relaxed again
+as Phi unless the scene gives the body its own D_psi: then the field is made again
 with D_psi, which sets its decay length (interface width ~ sqrt(8 D_psi)).
 """
 

@@ -3,10 +3,12 @@
 The paper normalises A(t) by the overlap ``Int Phi rho`` of a reference simulation with the
 particle at the centre of the cell, same parameters.  The particle keeps the place it has in
 the run, up to a shift by whole grid points to the box centre, and the cell is centred on it:
-Phi starts as a pixel-wise step function, whose volume depends on where the particle sits
-relative to the grid points (r_p 5: -1.43 % at the run's place and -0.16 % at the box centre
-at dx 0.8, measured), so a reference at another place normalised the run by another particle
-(A off by up to 1e-2, not monotone in dx); so placed, both see the same step function.  A
+the reference's field is the run's moved by an index shift (``grid_shift``), so that both agree
+by construction; with ``numerics.static_init = "pixel"`` a step function whose lattice points
+on the surface fall in or out by round-off (a float recomputed centre gave the demo 221 voxels
+against the run's 222, measured), and whose volume depends on where the particle sits relative
+to the grid points (r_p 5: -1.43 % at the run's place and -0.16 % at the box centre at dx 0.8,
+measured), so a reference at another place normalised the run by another particle.  A
 particle presented later (``appear_time > 0``, place unknown before the run) is put at the
 box centre.  Here the reference cell starts as the
 tanh sphere ``rho_tanh(R_out)`` around the particle, with ``R_out^3 = r_c^3 + r_eq^3`` (cell
@@ -17,8 +19,11 @@ PDE, whatever its step) at ``numerics.reference_dt`` (default 0.02 s), through t
 :class:`~phagompi.simulation.loop.Simulation` with one callback per window.
 The overlap approaches its limit slowly and geometrically (measured: time constant about
 30 s for r_c 7, r_p 3 at dx 0.8), so it is sampled every 5 s and the limit is extrapolated
-(Aitken) from the last three samples; the run stops once that remainder is below 2 % (and
-t >= 20 s), or fails at ``numerics.reference_t_max``.  A_full is the extrapolated limit.
+(Aitken) from the last three samples; the run stops once that remainder is below 2 %, the
+estimated error of the extrapolated limit (:func:`limit_error`) below A_FULL_TOL = 1e-4 of it
+and t >= 20 s, or at ``numerics.reference_t_max`` (failing if the remainder is above 2 %,
+with a warning if only the error is above 1e-4).  A_full is the extrapolated limit; its
+estimated error is ``A_full_error`` of the result (run.log and the checkpoints carry it).
 
 A reference that goes non-finite is run again with half the step (ETDRK2's fixed points do not
 depend on the step, so a stable step gives the same A_full; the coarse sphere scene at dx 0.8
@@ -112,9 +117,9 @@ def cache_key(ref):
                                                       "reference_dt", "static_init")},
         "particle": {k: p[k] for k in ("shape", "radius", "semi_axes", "length", "axis", "kappa",
                                        "beta", "D_psi")},
-        # the step function depends on the centre relative to the grid points only
+        # a field depends on the centre relative to the grid points ...
         "grid_offset": grid_offset(p["center"], ref["grid"]["dx"]),
-        # the step function depends on the exact centre (lattice points on its surface)
+        # ... and the step function on the exact centre (lattice points on its surface)
         "center": [repr(float(c)) for c in p["center"]] if ref["numerics"]["static_init"] == "pixel"
         else None,
         "version": 6,
