@@ -77,12 +77,15 @@ def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static
     m = scene["model"]
     shape = place_particle(p, cell_center, cell_extent)
     margin = interface_width(m["D_phi"])
-    check_inside(grid.lengths, f"particles.{index}", p["center"], half_extents(shape), margin)
+    shift = p.get("grid_shift")               # the A_full reference: the run's body, moved
+    where = numpy.asarray(p["center"], dtype=float)
+    if shift is not None:
+        where = where + numpy.asarray(shift) * numpy.asarray(grid.dx)
+    check_inside(grid.lengths, f"particles.{index}", list(where), half_extents(shape), margin)
     name = f"particle {index}"
     if static and name in static:
         phi, psi = static[name]
     else:
-        shift = p.get("grid_shift")           # the A_full reference: the run's body, moved
         phi = static_field(scene, grid, ops, shape, m["D_phi"], shift)
         psi = phi
         if p["D_psi"] is not None and p["D_psi"] != m["D_phi"]:
