@@ -24,7 +24,7 @@ from phagompi.setup.scene import load_scene
 
 BODIES = [("sphere", ["particles.0.radius=3"]), ("sphere", ["particles.0.radius=5"]),
           ("sphere", ["particles.0.radius=10"]), ("prolate-tip", []), ("prolate-side", []),
-          ("oblate-bottom", []), ("oblate-rim", [])]
+          ("oblate-bottom", []), ("oblate-rim", []), ("spherocylinder", [])]
 
 
 def volume():

@@ -15,10 +15,10 @@ from phagompi.setup.scene import load_scene
 
 pytestmark = pytest.mark.mpi
 
-# r_p 3, 5, 10 and the Fig. 3 spheroids (equal volume to r 5, aspect 4 and 1/4)
+# r_p 3, 5, 10, the Fig. 3 spheroids (equal volume to r 5, aspect 4 and 1/4), a spherocylinder
 BODIES = [("sphere", ["particles.0.radius=3"]), ("sphere", ["particles.0.radius=5"]),
           ("sphere", ["particles.0.radius=10"]), ("prolate-tip", []), ("prolate-side", []),
-          ("oblate-bottom", []), ("oblate-rim", [])]
+          ("oblate-bottom", []), ("oblate-rim", []), ("spherocylinder", [])]
 OFF_GRID = numpy.array([19.23, 19.41, 19.57])     # no symmetry with the grid points
 
 
