@@ -268,7 +268,9 @@ def test_cli_plots_everything_without_a_display(tmp_path):
 def test_a_real_tiny_run_plots(tmp_path):
     from phagompi.commands.run import run_scene
 
-    sets = ["grid.n=32", "cell.radius=8", "cell.center=[12.8,12.8,10]", "particles.0.radius=2",
+    # r_p 2.5: an r_p 2 bead's smooth static field peaks at 0.52 at dx 0.8 (its pixel field,
+    # 24 % too large there, at 0.60), too little of it above 1/2 for a surface of 50 triangles
+    sets = ["grid.n=32", "cell.radius=8", "cell.center=[12.8,12.8,10]", "particles.0.radius=2.5",
             "time.t_end=1", "output.snapshot_every=1", "output.checkpoint_every=0",
             "output.checkpoint_wall=0"]
     assert run_scene("demo", sets, tmp_path / "run", comm=MPI.COMM_SELF) == 0
