@@ -39,17 +39,19 @@ class Progress:
 
 class Checkpointer:
     """Action: a checkpoint of the run in the run directory ``rundir`` (see
-    :mod:`phagompi.io.checkpoint`), with what a resume needs besides the fields: A_full, the rows
-    of observables.csv to keep, the snapshot count and the step-size controller's next dt."""
+    :mod:`phagompi.io.checkpoint`), with what a resume needs besides the fields: A_full (and its
+    estimated error), the rows of the observables to keep, the snapshot count and the step-size
+    controller's next dt."""
 
-    def __init__(self, rundir, keep, full, output, snapshots):
-        self.rundir, self.keep, self.full = rundir, keep, full
+    def __init__(self, rundir, keep, full, output, snapshots, errors=None):
+        self.rundir, self.keep, self.full, self.errors = rundir, keep, full, errors or {}
         self.output, self.snapshots = output, snapshots
         self.written = 0
 
     def __call__(self, sim):
         self.written += 1
         extra = {"a_full": json.dumps({str(k): v for k, v in self.full.items()}),
+                 "a_full_error": json.dumps({str(k): v for k, v in self.errors.items()}),
                  "snapshots": self.snapshots.index if self.snapshots is not None else 0}
         if sim.adaptive:
             extra["dt_next"] = sim.integrator.dt_next      # the step-size controller's state

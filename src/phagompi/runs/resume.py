@@ -51,8 +51,9 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
         f"(t = {float(header['t']):g} s, step {int(header['step'])}, written on "
         f"{int(header['ranks'])} rank(s))")
     full = {int(k): v for k, v in json.loads(header["a_full"]).items()}
+    errors = {int(k): v for k, v in json.loads(header.get("a_full_error", "{}")).items()}
     rundir.write_scene(to_toml(scene), comm)
-    return execute(problem, rundir, full, log, header=header)
+    return execute(problem, rundir, full, log, header=header, errors=errors)
 
 
 def resumed_scene(path, saved, overrides, own=None, own_path=RunDirectory.SCENE):

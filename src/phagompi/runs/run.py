@@ -78,12 +78,13 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     log = rundir.logger(comm)
     log(f"phagompi {__version__}, {comm.Get_size()} rank(s)")
     log(describe_scene(scene))
-    full = {}
+    full, errors = {}, {}
     if scene["numerics"]["reference"] == "auto":
         flag = SignalFlag().install()       # a signal stops the reference too, its state kept
         try:
             for i in range(len(scene["particles"])):
-                full[i] = a_full(scene, i, comm, log=log, signals=flag)["A_full"]
+                entry = a_full(scene, i, comm, log=log, signals=flag)
+                full[i], errors[i] = entry["A_full"], entry.get("A_full_error")
             seen = comm.allreduce(flag.seen(), op=MPI.MAX)   # after the reference's last step
             if seen:
                 raise Interrupted(f"stopped by {flag.name(seen)} at its end (its A_full cached)")
@@ -97,7 +98,7 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     problem = build(scene, comm=comm, log=log)
     log(problem.grid.describe())
     rundir.write_scene(to_toml(scene), comm)
-    return execute(problem, rundir, full, log)
+    return execute(problem, rundir, full, log, errors=errors)
 
 
 def integrator_for(problem):
@@ -124,14 +125,15 @@ def check_schedules(scene):
             stride(every, t["dt"], key)
 
 
-def make_simulation(problem, rundir, full, log, header=None, signals=None):
+def make_simulation(problem, rundir, full, log, header=None, signals=None, errors=None):
     """The Simulation of a run in ``rundir``, every output attached as a callback.
 
     The integrator is the scene's ``time.scheme``; the callbacks, in order: the finite check,
     the observables (``time.output_every``, with the rho-range check), progress lines
     (``time.progress_every``), snapshots (``output.snapshot_every``, from t = 0), checkpoints
     (``output.checkpoint_every``, ``output.checkpoint_wall``, at the end and on a signal) and the
-    presentation of particles.  ``header``: the checkpoint a resume starts from."""
+    presentation of particles.  ``header``: the checkpoint a resume starts from; ``errors``:
+    A_full's estimated error per particle (written to the checkpoints)."""
     rundir = RunDirectory(rundir)
     comm = problem.grid.comm
     scene = problem.scene
@@ -155,7 +157,7 @@ def make_simulation(problem, rundir, full, log, header=None, signals=None):
         snapshots.resume(int(header.get("snapshots", 0)) if header is not None else 0)
         sim.add_callback(Schedule.time(o["snapshot_every"], key="output.snapshot_every"),
                          snapshots, name="snapshots", initial=True)
-    ckpt = Checkpointer(rundir, o["checkpoint_keep"], full, output, snapshots)
+    ckpt = Checkpointer(rundir, o["checkpoint_keep"], full, output, snapshots, errors)
     every = o["checkpoint_every"]
     sim.add_callback(Schedule.time(every, key="output.checkpoint_every") if every > 0 else None,
                      ckpt, name="output.checkpoint_every", final=True, on_signal=True)
@@ -167,7 +169,7 @@ def make_simulation(problem, rundir, full, log, header=None, signals=None):
     return sim
 
 
-def execute(problem, rundir, full, log, header=None):
+def execute(problem, rundir, full, log, header=None, errors=None):
     """Run a built problem into ``rundir`` to time.t_end (from ``header``'s checkpoint on a
     resume), keeping run.status; returns the exit status."""
     rundir = RunDirectory(rundir)
@@ -179,7 +181,7 @@ def execute(problem, rundir, full, log, header=None):
     comm = problem.grid.comm
     flag = SignalFlag().install()
     try:
-        sim = make_simulation(problem, rundir, full, log, header, signals=flag)
+        sim = make_simulation(problem, rundir, full, log, header, signals=flag, errors=errors)
         wall0 = time.perf_counter()
         rundir.set_status("running", comm)
         sim.run()
