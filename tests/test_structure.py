@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from phagompi.io.rundir import RunDirectory
-from phagompi.io.sweepdir import CaseDirectory, SweepDirectory
+from phagompi.io.sweepdir import CaseDirectory, ConvergenceDirectory, SweepDirectory
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "phagompi"
 FILES = sorted(SRC.rglob("*.py"))
@@ -15,7 +15,8 @@ MAX_FILE_LINES = 450
 MAX_FUNCTION_LINES = 80
 #: Every name of a run or sweep directory; each may be spelled in code only by its owner.
 NAMES = {RunDirectory.SCENE, RunDirectory.OBSERVABLES, RunDirectory.LOG, RunDirectory.STATUS,
-         RunDirectory.XDMF, CaseDirectory.INFO, SweepDirectory.DEFINITION, SweepDirectory.SUMMARY}
+         RunDirectory.XDMF, CaseDirectory.INFO, SweepDirectory.DEFINITION, SweepDirectory.SUMMARY,
+         ConvergenceDirectory.DEFINITION, ConvergenceDirectory.TABLE, ConvergenceDirectory.FIGURE}
 OWNERS = {SRC / "io" / "rundir.py", SRC / "io" / "sweepdir.py"}
 #: The reduced 1D model's output folder is another kind of directory with its own names.
 OTHER_KINDS = {SRC / "reduced" / "run.py"}
