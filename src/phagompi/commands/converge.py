@@ -22,6 +22,6 @@ def add_parser(sub):
     c.add_argument("--out", default=None, help="output directory (default out/converge/NAME)")
     c.add_argument("--tol", type=float, default=None,
                    help="also print the coarsest dx whose estimated error is within TOL")
-    c.add_argument("--no-plot", action="store_true", help="do not draw converge.png")
+    c.add_argument("--no-plot", action="store_true", help="do not draw the figure")
     c.set_defaults(func=cmd_converge)
     return c
