@@ -111,3 +111,14 @@ def test_run_directory_status_and_stop_reason_round_trip(tmp_path):
     assert not d.observables_path.exists() and not d.log_path.exists()
     with pytest.raises(AssertionError):
         d.set_status("finished", MPI.COMM_SELF)       # not a status word
+
+
+def test_a_retired_scene_key_loads_and_is_dropped():
+    """output.observables never did anything: gone from the schema, still accepted from old
+    scene files and checkpoints, and a misspelt key is still refused."""
+    from phagompi.setup.scene import SceneError, load_scene, to_toml
+
+    scene = load_scene("demo", ["output.observables=false"])
+    assert "observables" not in scene["output"] and "observables" not in to_toml(scene)
+    with pytest.raises(SceneError, match="output.observable"):
+        load_scene("demo", ["output.observable=false"])

@@ -75,7 +75,6 @@ SECTIONS = {
         "lambda": ("num", None, 0.0, 1e4, "excluded-volume strength (default model.lambda)"),
     },
     "output": {
-        "observables": ("bool", True, None, None, "retired: ignored (the observables are always written)"),
         "checkpoint_every": ("num", 25.0, 0.0, 1e7, "checkpoint interval, s of simulated time (0: off)"),
         "checkpoint_wall": ("num", 30.0, 0.0, 1e6, "checkpoint interval, minutes of wall time (0: off)"),
         "checkpoint_keep": ("int", 2, 1, 1000, "how many of the newest checkpoints to keep"),
@@ -121,6 +120,10 @@ PARTICLE = {
 TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
 
 # what a resume may change: the end time and how the run reports
+#: Keys that were once in the schema and never did anything: accepted and dropped, so that the
+#: scene files and checkpoints that hold them still load.
+RETIRED = frozenset({("output", "observables")})
+
 #: The keys a resume may change (the one list; every message and check is derived from it).
 RESUMABLE = ({("time", "t_end"), ("time", "progress_every"), ("numerics", "threads")}
              | {("output", k) for k in SECTIONS["output"]})
@@ -341,6 +344,7 @@ def resolve(raw):
         given = raw.get(section, {})
         if not isinstance(given, dict):
             raise SceneError(f"{section}: must be a table")
+        given = {k: v for k, v in given.items() if (section, k) not in RETIRED}
         extra = set(given) - set(specs)
         if extra:
             key = sorted(extra)[0]
