@@ -133,3 +133,25 @@ def test_estimates_that_do_not_scale_with_the_order_certify_nothing():
     offsets[1.0] = 0.02                                          # the same, on the model
     r = study([(h, {"t": t, "A": t + c}) for h, c in offsets.items()], "A")
     assert r["consistent"] and coarsest_meeting(r, 0.0201) == 1.0
+
+
+def test_the_geometric_bound_holds_for_spectral_convergence():
+    """Q_h = Q + exp(-c / h): faster than any power, so one power of h does not fit; the
+    geometric bound certifies what the true errors allow, and bounds every true error."""
+    t = np.linspace(0.0, 2.0, 11)
+    hs = [1.0667, 0.8, 0.64, 0.5333]
+
+    def err(h):
+        return (1.0 + 0.5 * np.sin(t)) * np.exp(-6.0 / h)
+
+    r = study([(h, {"t": t, "A": np.cos(t) + err(h)}) for h in hs], "A")
+    assert r["monotone"] and r["bound"] is not None and r["contraction"] >= 2.0
+    for h, b in zip(hs, r["bound"]):
+        assert np.max(err(h)) <= b * (1 + 1e-12)          # a bound, for every grid
+    true = {h: np.max(err(h)) for h in hs}
+    tol = 1.5 * true[0.8]
+    got = coarsest_meeting(r, tol)
+    assert got is not None and true[got] <= tol
+    for p in (1, 2, 4):                      # algebraic convergence: no geometric bound
+        slow = [(h, {"t": t, "A": np.cos(t) + 0.1 * h ** p}) for h in hs]
+        assert study(slow, "A")["bound"] is None

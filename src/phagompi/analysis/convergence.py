@@ -26,6 +26,8 @@ import numpy
 
 MIN_ORDER = 0.5        # an observed order below this is no asymptotic regime
 CONSISTENCY = 2.0      # each coarser grid's estimated error within this factor of C h^p
+GEOMETRIC_MIN = 2.0    # the least contraction per refinement for the geometric bound ...
+MAX_ALGEBRAIC = 4.5    # ... where the observed order is above this (super-algebraic)
 
 
 def common_series(runs, quantity):
@@ -96,19 +98,50 @@ def study(runs, quantity):
     consistent = limit is not None and all(
         1 / CONSISTENCY <= (err_max[i] / err_max[i + 1]) / (h[i] / h[i + 1]) ** p <= CONSISTENCY
         for i in range(len(q) - 2)) and all(e > 0 for e in err_max)
+    rho, bound = geometric_bound(h, succ)
     return {"quantity": quantity, "h": h, "t": t, "max_diff": max_diff, "final_diff": final_diff,
             "successive": succ, "order": order, "p": p, "monotone": monotone, "limit": limit,
-            "err_max": err_max, "err_final": err_final, "consistent": consistent}
+            "err_max": err_max, "err_final": err_final, "consistent": consistent,
+            "contraction": rho, "bound": bound}
+
+
+def geometric_bound(h, succ):
+    """(rho, bound) for spectral (super-algebraic) convergence on the finest grids.
+
+    The observed order of a triple of grids (:func:`observed_order` of their differences
+    d_i = max_t |Q_i - Q_{i+1}|) above MAX_ALGEBRAIC is faster than any algebraic order the
+    schemes here can have (pixel fields: about 1-2).  Over the longest run of such triples at
+    the fine end, with rho = min d_i / d_{i+1} (>= GEOMETRIC_MIN) and assuming the errors e_i
+    shrink at least as fast: e_i <= d_i + e_{i+1} <= d_i + e_i / rho gives
+    e_i <= d_i rho / (rho - 1) and, for the finest grid, e_m <= d_{m-1} / (rho - 1).  Grids
+    outside the run get nan; (nan, None) when no triple qualifies (pixel fields get none)."""
+    m = len(succ)                      # grids: m + 1
+    k = m - 1                          # the first grid of the run: triples k-1 .. m-2 qualify
+    while k >= 1:
+        order = observed_order(h[k - 1:k + 2], succ[k - 1:k + 1])
+        ratio = succ[k - 1] / succ[k] if succ[k] > 0 else math.inf
+        if not (math.isfinite(order) and order > MAX_ALGEBRAIC and ratio >= GEOMETRIC_MIN):
+            break
+        k -= 1
+    if k == m - 1:
+        return math.nan, None
+    rho = min(succ[i] / succ[i + 1] for i in range(k, m - 1))
+    return rho, ([math.nan] * k + [succ[i] * rho / (rho - 1.0) for i in range(k, m)]
+                 + [succ[-1] / (rho - 1.0)])
 
 
 def coarsest_meeting(result, tol):
-    """The largest spacing whose estimated error (to the Richardson limit, max over t) is
-    <= tol, or None; None too when the estimate cannot be trusted: no limit (no order), the
-    difference to the finest grid not shrinking with each refinement, or estimated errors that
-    do not scale with the order (the grids are not in the asymptotic range)."""
-    if result["limit"] is None or not (result["monotone"] and result["consistent"]):
+    """The largest spacing whose error is shown to be <= tol, or None: by the Richardson
+    estimate (max over t) where it holds (a limit, the difference to the finest grid shrinking
+    with each refinement, the estimates scaling as dx^p), else by the geometric bound where the
+    convergence is super-algebraic (:func:`geometric_bound`); None when neither holds."""
+    if result["limit"] is not None and result["monotone"] and result["consistent"]:
+        errors = result["err_max"]
+    elif result.get("bound") is not None and result["monotone"]:
+        errors = result["bound"]
+    else:
         return None
-    ok = [h for h, e in zip(result["h"], result["err_max"]) if e <= tol]
+    ok = [h for h, e in zip(result["h"], errors) if math.isfinite(e) and e <= tol]
     return max(ok) if ok else None
 
 

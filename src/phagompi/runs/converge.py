@@ -17,7 +17,7 @@ from functools import reduce
 
 from mpi4py import MPI
 
-from phagompi.analysis.convergence import coarsest_meeting, study
+from phagompi.analysis.convergence import MAX_ALGEBRAIC, coarsest_meeting, study
 from phagompi.core.comm import print0
 from phagompi.core.errors import InputError
 from phagompi.io.sweepdir import ConvergenceDirectory
@@ -31,7 +31,7 @@ EXIT_FAILED = 1
 MAX_PLAUSIBLE_ORDER = 4.0    # the schemes here are of order 1 (pixel) to 2 (smooth) in dx
 QUANTITIES = ("A", "P")
 COLUMNS = ["quantity", "dx", "n", "max_diff_to_finest", "final_diff_to_finest", "order",
-           "est_err_max", "est_err_final", "monotone", "consistent"]
+           "est_err_max", "est_err_final", "monotone", "consistent", "geometric_bound"]
 
 
 def spacings(scene, wanted):
@@ -170,7 +170,8 @@ def table_rows(res, grid):
                          "final_diff_to_finest": _g(r["final_diff"][i]), "order": _g(order),
                          "est_err_max": _g(r["err_max"][i]), "est_err_final": _g(r["err_final"][i]),
                          "monotone": str(r["monotone"]).lower(),
-                         "consistent": str(r["consistent"]).lower()})
+                         "consistent": str(r["consistent"]).lower(),
+                         "geometric_bound": _g(r["bound"][i]) if r["bound"] else ""})
     return rows
 
 
@@ -200,11 +201,18 @@ def report(cdir, grid, words, tol, plot):
         elif r["monotone"] and r["consistent"]:
             head += "; error estimates are Richardson's"
         else:
-            head += ("; NOT in the asymptotic range (" + ("the difference to the finest grid "
-                     "does not shrink with each refinement" if not r["monotone"] else
-                     "the estimated errors do not scale as dx^p") + "): the estimates below are "
-                     "not an error bar, no dx is certified")
+            head += ("; NOT in the asymptotic range of one power of dx (" + ("the difference "
+                     "to the finest grid does not shrink with each refinement" if not r["monotone"]
+                     else "the estimated errors do not scale as dx^p") + "): the Richardson "
+                     "estimates below are not an error bar")
         print(head, flush=True)
+        if r["bound"] is not None and r["monotone"]:
+            bounds = ", ".join(f"dx {h:.6g}: {b:.2g}" for h, b in zip(r["h"], r["bound"])
+                               if math.isfinite(b))
+            print(f"[converge] {q}: on the finest grids the observed order is above "
+                  f"{MAX_ALGEBRAIC:g} and the differences contract by {r['contraction']:.3g} or "
+                  f"more per refinement (spectral convergence); assuming the errors contract as "
+                  f"fast, error bounds {bounds}", flush=True)
         print(f"{'dx':>10} {'grid':>14} {'max|d| to finest':>17} {'final |d|':>10} "
               f"{'order':>6} {'est. error max':>15} {'final':>10}   (order: this grid and the "
               "next two)", flush=True)
