@@ -205,7 +205,7 @@ def _kinds_for(dirs, kind, reference):
         kinds += ["A", "P"] + (["deltaA"] if reference else [])
     if any(SweepDirectory.holds_summary(d) for d in dirs):
         kinds.append("uptake")
-    if any(list_snapshots(d) for d in dirs):
+    if any(RunDirectory(d).has_snapshots() for d in dirs):
         kinds += ["snapshot", "section"]
     if not kinds:
         raise InputError(f"{', '.join(map(str, dirs))}: nothing to plot (no "
@@ -243,7 +243,7 @@ def make_plots(dirs, kind="all", out=None, formats=("png",), label=None, referen
             for d in sweeps:
                 figures.append((_prefixed(d, "uptake", len(sweeps)), plot_uptake(d)))
         else:
-            snapdirs = [d for d in dirs if list_snapshots(d)] if all_mode else dirs
+            snapdirs = [d for d in dirs if RunDirectory(d).has_snapshots()] if all_mode else dirs
             for d in snapdirs:
                 _, t, _ = pick_snapshot(d, time, index)
                 name = _prefixed(d, f"{k}-t{t:06.1f}", len(snapdirs))

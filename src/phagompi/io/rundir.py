@@ -122,6 +122,12 @@ class RunDirectory:
         """The names of the files that make it hold an earlier run."""
         return [n for n in (self.OBSERVABLES, self.SCENE) if (self.path / n).exists()]
 
+    def has_snapshots(self):
+        """True when snapshots/ holds a snapshot file (a glob; no file is opened)."""
+        from phagompi.io.snapshots import list_snapshots
+
+        return bool(list_snapshots(self.snapshots))
+
     def has_checkpoints(self):
         from phagompi.io.checkpoint import list_checkpoints
 

@@ -31,6 +31,17 @@ def write_atomic(path, text):
     os.replace(tmp, path)
 
 
+def write_csv_atomic(path, rows, columns):
+    """Write rows {column: text} as CSV to ``path`` through a temporary file beside it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
 class CaseDirectory(RunDirectory):
     """A sweep case: a run directory plus ``case.json``."""
 
@@ -106,13 +117,7 @@ class SweepDirectory:
 
     def write_summary(self, rows, varied):
         """Rewrite summary.csv (atomically) from rows {column: text}."""
-        columns = ["case", *varied, *SUMMARY_TAIL]
-        tmp = self.summary_path.with_name(f".summary.{os.getpid()}.tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=columns)
-            w.writeheader()
-            w.writerows(rows)
-        os.replace(tmp, self.summary_path)
+        write_csv_atomic(self.summary_path, rows, ["case", *varied, *SUMMARY_TAIL])
 
     @classmethod
     def holds_summary(cls, path):
@@ -174,9 +179,4 @@ class ConvergenceDirectory:
         write_atomic(self.definition, json.dumps(record, indent=1, sort_keys=True))
 
     def write_table(self, rows, columns):
-        tmp = self.table_path.with_name(f".{self.TABLE}.{os.getpid()}.tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=columns)
-            w.writeheader()
-            w.writerows(rows)
-        os.replace(tmp, self.table_path)
+        write_csv_atomic(self.table_path, rows, columns)

@@ -15,6 +15,7 @@ import math
 import tomllib
 from functools import reduce
 
+import numpy
 from mpi4py import MPI
 
 from phagompi.analysis.convergence import MAX_ALGEBRAIC, coarsest_meeting, study
@@ -150,14 +151,10 @@ def results(cdir, grid):
     runs = [(dx, cdir.case(dx).observables()) for dx, _ in grid]
     out = {}
     for q in QUANTITIES:
-        if q == "A" and not all(numpy_finite(c["A"]) for _, c in runs):
+        if q == "A" and not all(len(c["A"]) and numpy.isfinite(c["A"]).all() for _, c in runs):
             q = "overlap"
         out[q] = study(runs, q)
     return out
-
-
-def numpy_finite(values):
-    return len(values) > 0 and all(math.isfinite(float(v)) for v in values)
 
 
 def table_rows(res, grid):
