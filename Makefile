@@ -14,6 +14,9 @@ export OPENBLAS_NUM_THREADS ?= 1
 MPIEXEC = $(if $(wildcard $(VENV)/bin/mpiexec),$(VENV)/bin/mpiexec,mpirun)
 # Open MPI's mpirun refuses more ranks than cores, and root, without these; MPICH ignores them
 export OMPI_MCA_rmaps_base_oversubscribe ?= 1
+# Open MPI's mpirun forwards SIGTERM/SIGINT as SIGTERM, then SIGKILLs the ranks after this many
+# seconds (its default, 1 s, is too short for the checkpoint a stopped run writes)
+export OMPI_MCA_odls_base_sigkill_timeout ?= 30
 ifeq ($(shell id -u),0)
 export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1

@@ -1,7 +1,6 @@
 """Checkpoints, exact restarts, refusals, signals and ParaView snapshots."""
 
 import csv
-import os
 import signal
 import subprocess
 import sys
@@ -14,6 +13,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from launcher import mpirun, mpirun_env
 from phagompi.io.checkpoint import CheckpointError, checksum, list_checkpoints
 from phagompi.core.grid import Grid
 from phagompi.runs.resume import resume_run
@@ -137,25 +137,6 @@ def cli(*args, env=None):
     return [sys.executable, "-m", "phagompi.commands.cli", *args]
 
 
-OPEN_MPI = "Open MPI" in MPI.Get_library_version()
-
-
-def mpirun(n, *args):
-    """``mpiexec -n N ARGS``: the launcher of the MPI this venv was built against (tools/setup.sh
-    writes it into the venv), with the variables Open MPI's needs as root or on few cores."""
-    launcher = Path(sys.executable).parent / "mpiexec"
-    return [str(launcher) if launcher.exists() else "mpirun", "-n", str(n), *args]
-
-
-def mpirun_env():
-    env = dict(os.environ)
-    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
-    if os.geteuid() == 0:
-        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    return env
-
-
 def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):
     out = tmp_path / "run"
     sets = sum((["--set", s] for s in SMALL + ["time.t_end=2"]), [])
@@ -187,9 +168,8 @@ def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGUSR1], ids=["SIGTERM", "SIGUSR1"])
 def test_a_signal_to_mpirun_checkpoints_and_resumes_on_two_ranks(tmp_path, signum):
-    if signum == signal.SIGTERM and OPEN_MPI:
-        pytest.skip("Open MPI's mpirun does not forward SIGTERM: it kills the ranks (SIGUSR1 is "
-                    "forwarded; srun forwards both)")
+    # Open MPI's mpirun forwards SIGTERM too, and SIGKILLs the ranks odls_base_sigkill_timeout
+    # seconds later (mpirun_env sets 30 s; its default of 1 s kills them before the checkpoint)
     out = tmp_path / "run"
     sets = sum((["--set", s] for s in SMALL[:-3] + ["time.t_end=400", "time.dt=0.02",
                                                      "output.checkpoint_every=0"]), [])

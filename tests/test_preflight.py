@@ -15,6 +15,7 @@ import pytest
 from mpi4py import MPI
 
 import fakecupy
+from launcher import OPEN_MPI, launcher_blocks, mpirun, mpirun_env
 from test_checkpoint import SMALL, shared_tmp
 from phagompi.runs import resume as resume_module
 from phagompi.runs import run as run_module
@@ -31,19 +32,48 @@ from phagompi.setup.scene import SceneError, builtin_names, load_scene
 def phagompi(*args, ranks=1, env=None):
     cmd = [sys.executable, "-m", "phagompi.commands.cli", *args]
     if ranks > 1:
-        cmd = ["mpirun", "-n", str(ranks), *cmd]
+        cmd = mpirun(ranks, *cmd)
     return subprocess.run(cmd, capture_output=True, text=True, timeout=300,
-                          env=dict(os.environ, **(env or {})))
+                          env=mpirun_env(**(env or {})))
 
 
 def one_line_refusal(r, *words):
-    """Exit status 2, one line on stderr naming ``words``, no traceback."""
+    """Exit status 2, one line on stderr naming ``words``, no traceback; the program's lines are
+    counted apart from the launcher's notices (Open MPI's mpirun adds one after a non-zero exit:
+    tests/launcher.py), which only Open MPI may print."""
     assert r.returncode == 2, r.stdout + r.stderr
     assert "Traceback" not in r.stderr
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    lines, notices = launcher_blocks(r.stderr)
     assert len(lines) == 1, r.stderr
+    assert not notices or OPEN_MPI, r.stderr
+    assert not launcher_blocks(r.stdout)[1], r.stdout
     for w in words:
         assert w in lines[0], lines[0]
+
+
+OPEN_MPI_NOTICE = """particles.0 starts inside the cell: move it
+--------------------------------------------------------------------------
+Primary job  terminated normally, but 1 process returned
+a non-zero exit code. Per user-direction, the job has been aborted.
+--------------------------------------------------------------------------
+--------------------------------------------------------------------------
+mpirun.openmpi detected that one or more processes exited with non-zero status, thus causing
+the job to be terminated. The first process to do so was:
+
+  Process name: [[20647,1],0]
+  Exit code:    2
+--------------------------------------------------------------------------
+"""
+
+
+def test_the_launchers_notice_is_told_from_the_programs_lines():
+    # Open MPI 4.1.4's mpirun after `exit 2` on 2 ranks (captured here), after the program's line
+    lines, notices = launcher_blocks(OPEN_MPI_NOTICE)
+    assert lines == ["particles.0 starts inside the cell: move it"] and len(notices) == 2
+    # a framed text that is not one of the launcher's notices stays the program's
+    framed = "one\n" + "-" * 40 + "\nmy own table\n" + "-" * 40 + "\n"
+    assert launcher_blocks(framed) == (["one", "my own table"], [])
+    assert launcher_blocks("a\n" + "-" * 30 + "\nunclosed\n") == (["a", "unclosed"], [])
 
 
 @pytest.fixture
@@ -274,6 +304,11 @@ def test_overlap_and_memory_refusals_from_the_command_line(tmp_path, ranks):
     r = phagompi("run", "sphere", "--set", "grid.n=4096", "--out", str(tmp_path / "b"), ranks=ranks)
     one_line_refusal(r, "GiB", "float32")
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    if ranks > 1 and OPEN_MPI:       # what Open MPI offers: --quiet drops its notice (and its errors)
+        r = phagompi("run", "sphere", "--set", "particles.0.gap=-30", "--out", str(tmp_path / "a"),
+                     ranks=ranks, env={"OMPI_MCA_orte_execute_quiet": "1"})
+        assert [ln for ln in r.stderr.splitlines() if ln.strip()] == launcher_blocks(r.stderr)[0]
+        one_line_refusal(r, "particles.0 starts inside the cell")
 
 
 # ---------------------------------------------------------------------------- 1: foreign checkpoint

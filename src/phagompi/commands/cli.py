@@ -9,6 +9,7 @@ import time
 from mpi4py import MPI
 
 from phagompi.commands import converge, plot, reduced, sweep
+from phagompi.commands.stateless import interruptible
 from phagompi.core.backend import DTYPES
 from phagompi.core.comm import print0
 from phagompi.core.fft import DECOMPOSITIONS
@@ -37,11 +38,12 @@ def cmd_info(args):
     return 0
 
 
-def cmd_bench_fft(args):
+@interruptible
+def cmd_bench_fft(args, signals):
     from phagompi.runs.bench import time_transforms
 
     rows = time_transforms(args.n, repeat=args.repeat, dtypes=args.dtype,
-                           decompositions=args.decomposition)
+                           decompositions=args.decomposition, signals=signals)
     print0(f"forward+backward real-to-complex transform, {MPI.COMM_WORLD.Get_size()} rank(s), "
             f"median of {args.repeat}")
     print0(f"{'n':>6} {'dtype':>8} {'decomp':>7} {'ms (median)':>12} {'ms (min)':>9}")
@@ -51,11 +53,12 @@ def cmd_bench_fft(args):
     return 0
 
 
-def cmd_bench_step(args):
+@interruptible
+def cmd_bench_step(args, signals):
     from phagompi.runs.bench import time_steps
 
     rows = time_steps(args.n, steps=args.steps, scheme=args.scheme, dtypes=args.dtype,
-                      threads=args.threads, decomposition=args.decomposition)
+                      threads=args.threads, decomposition=args.decomposition, signals=signals)
     print0(f"one {args.scheme} step of the sphere scene (box 102.4 um), median of {args.steps}; "
             "FFT floor = the step's own transforms run bare on the same grid; RSS = peak, max "
             "over ranks")
@@ -295,8 +298,8 @@ def main(argv=None):
             # stopped by a signal, checkpoint written and files closed.  MPICH's mpirun, having
             # forwarded the signal, reports 0 for a plain exit; MPI_Abort hands the status to it
             # and to Open MPI's mpirun alike (both measured; each prints an abort notice).
-            print0(f"phagompi: exit status {status} (stopped by a signal, its state written), "
-                   "handed to the launcher through MPI_Abort", file=sys.stderr)
+            print0(f"phagompi: exit status {status} (stopped by a signal), handed to the "
+                   "launcher through MPI_Abort", file=sys.stderr)
             sys.stdout.flush()
             sys.stderr.flush()
             comm.Barrier()

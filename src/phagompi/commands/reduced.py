@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from phagompi.commands.stateless import interruptible
 from phagompi.core.comm import COMM_WORLD, print0
 from phagompi.setup.scene import SceneError
+from phagompi.simulation.signals import stop_if_signalled
 
 
 def add_parser(sub):
@@ -48,7 +50,8 @@ def add_reduced_vs_3d(sub):
     c.set_defaults(func=cmd_reduced_vs_3d)
 
 
-def cmd_reduced_vs_3d(args):
+@interruptible
+def cmd_reduced_vs_3d(args, signals):
     from phagompi.reduced.compare3d import compare, write_outputs
     from phagompi.reduced.run import solve_scene
     from phagompi.reduced.scene import load_reduced_scene
@@ -65,10 +68,11 @@ def cmd_reduced_vs_3d(args):
     comm = COMM_WORLD
     log = print0
     result = solve_scene(scene)
+    stop_if_signalled(signals, comm)
     log(f"reduced model: {result.stop} ({result.wall_s:.2f} s); 3D at eps = {args.epsilon:g}: "
         f"cell radius {scene['geometry']['R0'] / args.epsilon:g} um, dx {args.dx:g}, dt {args.dt:g}")
     rows, theta, shapes = compare(scene, args.epsilon, args.dx, args.dt, times, comm, log, result,
-                                  quasi_static_p=not args.p_from_zero)
+                                  quasi_static_p=not args.p_from_zero, signals=signals)
     if comm.Get_rank() == 0:
         out = args.out or f"out/reduced-vs-3d/{scene['name']}-eps{args.epsilon:g}"
         for p in write_outputs(out, rows, theta, shapes, result, args.epsilon):

@@ -29,6 +29,7 @@ from phagompi.physics.static_fields import tanh_sphere
 from phagompi.core.timesteppers import make_integrator
 from phagompi.simulation.loop import Simulation
 from phagompi.simulation.schedules import TIMES_TOL, Schedule
+from phagompi.simulation.signals import stop_if_signalled
 
 
 def build_3d(scene, epsilon, dx, comm=None, dtype="float64", quasi_static_p=True):
@@ -91,13 +92,16 @@ def interface_radius(rho, dx, center, theta, n_phi=8, r_max=None):
     return out.mean(axis=0)
 
 
-def compare(scene, epsilon, dx, dt, times, comm=None, log=print, result=None, quasi_static_p=True):
-    """Run both models to the scaled ``times``; rows of (t~, chi_reduced, chi_3d, max|dR|, ...)."""
+def compare(scene, epsilon, dx, dt, times, comm=None, log=print, result=None, quasi_static_p=True,
+            signals=None):
+    """Run both models to the scaled ``times``; rows of (t~, chi_reduced, chi_3d, max|dR|, ...).
+    ``signals`` (a SignalFlag): a signal stops the 3D run after its step (Interrupted)."""
     from phagompi.reduced.run import solve_scene
     comm = comm or MPI.COMM_WORLD
     if result is None:
         result = solve_scene(scene)
     grid, model, state, center = build_3d(scene, epsilon, dx, comm, quasi_static_p=quasi_static_p)
+    stop_if_signalled(signals, comm)
     integ = make_integrator("etdrk2", grid, model.linear_coefficients(), dt)
     theta = np.linspace(0.0, 0.5 * np.pi, 361)
     rows, shapes = [], []
@@ -130,7 +134,7 @@ def compare(scene, epsilon, dx, dt, times, comm=None, log=print, result=None, qu
     while steps * dt < targets[-1] - TIMES_TOL:
         steps += 1
     state_problem = SimpleNamespace(grid=grid, model=model, state=state)
-    sim = Simulation(state_problem, integ, max(steps, 1) * dt)
+    sim = Simulation(state_problem, integ, max(steps, 1) * dt, signals=signals)
     sim.add_callback(Schedule.times(targets), sample, name="compare",
                      initial=targets[0] <= TIMES_TOL)
     if steps:

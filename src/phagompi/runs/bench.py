@@ -16,6 +16,7 @@ import numpy
 
 from phagompi.core import comm as _comm
 from phagompi.core.grid import Grid
+from phagompi.simulation.signals import stop_if_signalled
 
 
 def peak_rss_mb():
@@ -92,8 +93,10 @@ def transform_floor(grid, n_backward, n_forward, repeat=5, sync=None):
     return 1e3 * statistics.median(times[1:])
 
 
-def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("pencil",)):
-    """Median and min wall time (ms, max over ranks) of forward+backward on n^3 grids."""
+def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("pencil",),
+                    signals=None):
+    """Median and min wall time (ms, max over ranks) of forward+backward on n^3 grids; a signal
+    (``signals``, a SignalFlag) stops it after the transform it interrupts."""
     comm = _comm.COMM_WORLD
     rows = []
     for n in sizes:
@@ -113,16 +116,17 @@ def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("penci
                     g.backward(u_hat, out)
                     dt = time.perf_counter() - t0
                     times.append(comm.allreduce(dt, op=_comm.MAX))
+                    stop_if_signalled(signals, comm)
                 rows.append(dict(n=n, dtype=dtype, decomposition=dec, ranks=comm.Get_size(),
                                  median_ms=1e3 * statistics.median(times),
                                  min_ms=1e3 * min(times)))
     return rows
 
 
-def time_each_step(problem, integrator, steps, step0=0, sync=None):
+def time_each_step(problem, integrator, steps, step0=0, sync=None, signals=None):
     """Advance ``problem`` by ``steps`` steps (a :class:`Simulation` from step ``step0``); the
     wall seconds of each: ranks aligned before it, the device synchronised (``sync``) after
-    it, the maximum over the ranks."""
+    it, the maximum over the ranks.  ``signals``: as a run, a signal stops it after a step."""
     from phagompi.simulation.loop import Simulation
     from phagompi.simulation.schedules import Schedule
 
@@ -138,7 +142,8 @@ def time_each_step(problem, integrator, steps, step0=0, sync=None):
         times.append(comm.allreduce(time.perf_counter() - start[0], op=_comm.MAX))
 
     dt = integrator.dt
-    sim = Simulation(problem, integrator, (step0 + steps) * dt, t0=step0 * dt, step0=step0)
+    sim = Simulation(problem, integrator, (step0 + steps) * dt, t0=step0 * dt, step0=step0,
+                     signals=signals)
     sim.add_callback(Schedule.steps(1), begin, name="start the clock", callsite="before_step")
     sim.add_callback(Schedule.steps(1), end, name="stop the clock")
     sim.run()
@@ -156,7 +161,7 @@ def sphere_scene(n, scheme="paper", dtype="float64", backend="numpy", decomposit
 
 
 def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
-               decomposition="pencil", repeat_floor=5):
+               decomposition="pencil", repeat_floor=5, signals=None):
     """Per size and dtype: median ms of one model step of the sphere scene (max over ranks),
     its FFT floor, their ratio, and the peak RSS (MB, max over ranks) of building and stepping."""
     from phagompi.setup.build import build
@@ -176,8 +181,9 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
             integ = make_integrator(scheme, grid, model.linear_coefficients(), 1e-3)
             nb, nf, problem.state = count_transforms(
                 grid, lambda: integ.step(problem.state, 0.0, model.nonlinear).state)
-            times = time_each_step(problem, integ, steps)
+            times = time_each_step(problem, integ, steps, signals=signals)
             rss = comm.allreduce(peak_rss_mb(), op=_comm.MAX)
+            stop_if_signalled(signals, comm)
             floor = transform_floor(grid, nb, nf, repeat=repeat_floor)
             step = 1e3 * statistics.median(times)
             layout = f"{decomposition} {'x'.join(map(str, grid.process_grid))}"

@@ -5,9 +5,13 @@ step (:meth:`phagompi.simulation.loop.Simulation._control`), writes a checkpoint
 exit status 4, so that no rank leaves the loop alone.
 
 The signal must reach the ranks.  ``srun`` and MPICH's ``mpirun`` forward SIGTERM and SIGUSR1
-to them; Open MPI's ``mpirun`` forwards SIGUSR1 (and SIGUSR2) but answers SIGTERM and SIGINT by
-killing the ranks about at once, before any checkpoint: under Open MPI's ``mpirun`` stop a run
-with SIGUSR1 (``jobs/*.slurm`` do).
+to them; Open MPI's ``mpirun`` forwards SIGUSR1 and SIGUSR2, and answers SIGTERM and SIGINT by
+sending the ranks SIGTERM and then SIGKILL ``odls_base_sigkill_timeout`` seconds later (default
+1 s, too short for a checkpoint; ``jobs/launch.sh`` and the Makefile set it longer; measured with
+Open MPI 4.1.4, docs/setup.md).
+
+Commands that step no :class:`~phagompi.simulation.loop.Simulation` of their own between
+checkpoints (benchmarks) poll the flag with :func:`stop_if_signalled` between timed pieces.
 
 Flags nest (a sweep's flag around each run's): a flag installed over another takes over a
 signal the outer one had already seen, and hands its own back to it on restore.
@@ -16,6 +20,11 @@ signal the outer one had already seen, and hands its own back to it on restore.
 from __future__ import annotations
 
 import signal
+from contextlib import contextmanager
+
+from mpi4py import MPI
+
+from phagompi.simulation.loop import Interrupted
 
 CAUGHT = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1)
 
@@ -53,3 +62,23 @@ class SignalFlag:
             if isinstance(outer, SignalFlag) and self._seen and not outer._seen:
                 outer._seen = self._seen
         self._previous.clear()
+
+
+@contextmanager
+def caught():
+    """A :class:`SignalFlag` installed for the ``with`` block, restored after it."""
+    flag = SignalFlag().install()
+    try:
+        yield flag
+    finally:
+        flag.restore()
+
+
+def stop_if_signalled(flag, comm):
+    """Collective: raise :class:`~phagompi.simulation.loop.Interrupted` on every rank of ``comm``
+    when any of them has seen a signal (one small allreduce; ``flag`` None: no check)."""
+    if flag is None:
+        return
+    seen = comm.allreduce(flag.seen(), op=MPI.MAX)
+    if seen:
+        raise Interrupted(f"stopped by {flag.name(seen)}")

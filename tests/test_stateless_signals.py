@@ -1,0 +1,76 @@
+"""Issue 22 item 5: the commands that keep no state (``bench``, ``reduced-vs-3d``) stop on
+SIGTERM or SIGUSR1 within 10 s with one line and exit status 4, like a stopped run, instead of
+being killed by the signal (exit 15 and MPICH's "BAD TERMINATION" banner before the fix).  The
+signal is sent once every rank has installed its handler (read from /proc: SigCgt).  A signal
+during the reduced solve or the 3D build is acted on when that piece ends (not polled inside)."""
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from launcher import mpirun, mpirun_env
+
+
+def _descendants(pid):
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                kids = [int(k) for k in (task / "children").read_text().split()]
+            except OSError:
+                kids = []
+            out += kids
+            todo += kids
+    return out
+
+
+def _catches(pid, signum):
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    caught = int(next(ln.split()[1] for ln in status.splitlines() if ln.startswith("SigCgt:")), 16)
+    return bool(caught >> (signum - 1) & 1)
+
+
+def _pythons(pid):
+    return [p for p in [pid, *_descendants(pid)]
+            if "python" in Path(f"/proc/{p}/cmdline").read_bytes().split(b"\0")[0].decode()]
+
+
+@pytest.mark.parametrize("ranks,args,signum", [
+    (1, ["bench", "fft", "--n", "32", "--repeat", "10000000"], signal.SIGTERM),
+    (2, ["bench", "step", "--n", "32", "--steps", "10000000"], signal.SIGTERM),
+    (2, ["reduced-vs-3d", "--dx", "1.0", "--dt", "1e-6", "--times", "1e-3"], signal.SIGUSR1),
+], ids=["bench-fft-1", "bench-step-2", "reduced-vs-3d-2"])
+def test_a_stateless_command_stops_on_a_signal_with_one_line(tmp_path, ranks, args, signum):
+    cmd = [sys.executable, "-m", "phagompi.commands.cli", *args, *(
+        ["--out", str(tmp_path / "rv")] if args[0] == "reduced-vs-3d" else [])]
+    proc = subprocess.Popen(mpirun(ranks, *cmd) if ranks > 1 else cmd, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=mpirun_env(), cwd=tmp_path)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        # SIGTERM: caught only by phagompi's flag, which takes SIGUSR1 and SIGINT at once (the
+        # MPI library may catch SIGUSR1 itself from its start)
+        ranks_up = [p for p in _pythons(proc.pid) if _catches(p, signal.SIGTERM)]
+        if len(ranks_up) == ranks:
+            break
+        time.sleep(0.2)
+    if args[0] == "reduced-vs-3d":           # past the reduced solve, into the 3D build
+        head = proc.stdout.readline()
+        assert head.startswith("reduced model:"), head
+    time.sleep(1.0)                          # into the timed loop (no harm if still building)
+    sent = time.perf_counter()
+    proc.send_signal(signum)
+    output, _ = proc.communicate(timeout=60)
+    assert time.perf_counter() - sent < 10.0, output
+    assert proc.returncode == 4, output
+    assert f"stopped by {signal.Signals(signum).name}" in output, output
+    assert "nothing written" in output and "Traceback" not in output
+    assert "BAD TERMINATION" not in output
+    assert not (tmp_path / "rv").exists()
