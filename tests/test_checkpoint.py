@@ -240,3 +240,29 @@ def test_wall_clock_checkpoints_keep_only_the_newest(tmp_path_factory):
     names = [p.name for p in list_checkpoints(out / "checkpoints")]
     assert names == ["ckpt_0000000008.h5", "ckpt_0000000009.h5", "ckpt_0000000010.h5"]
     assert "wall-clock interval" in (out / "run.log").read_text()
+
+
+def test_a_run_stored_before_static_init_resumes_as_the_pixel_run_it_was(tmp_path):
+    """A run made before ``numerics.static_init`` existed (stored without the key: scene.toml and
+    the checkpoint's scene) used pixel fields, which its checkpoint holds; a resume says so in
+    scene.toml instead of the new default ``smooth`` (setup.scene.BEFORE_KEY)."""
+    import json
+    import tomllib
+
+    out = tmp_path / "old"
+    assert run_scene("demo", SMALL + ["time.t_end=1", "numerics.static_init=pixel"], out) == 0
+    text = (out / "scene.toml").read_text()
+    assert 'static_init = "pixel"' in text
+    (out / "scene.toml").write_text(text.replace('static_init = "pixel"\n', ""))
+    for ck in list_checkpoints(out / "checkpoints"):
+        with h5py.File(ck, "r+") as f:
+            scene = json.loads(f.attrs["scene"])
+            del scene["numerics"]["static_init"]
+            f.attrs["scene"] = json.dumps(scene)
+    assert "static_init" not in (out / "scene.toml").read_text()
+    assert resume_run(out, ["time.t_end=1.5"]) == 0
+    resumed = tomllib.loads((out / "scene.toml").read_text())
+    assert resumed["numerics"]["static_init"] == "pixel"
+    # a scene file a user writes without the key still gets the default
+    from phagompi.setup.scene import load_scene
+    assert load_scene("demo")["numerics"]["static_init"] == "smooth"

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import json
+import tomllib
 from pathlib import Path
 
 from mpi4py import MPI
@@ -18,7 +19,7 @@ from phagompi.runs.run import execute
 from phagompi.setup.build import build, make_grid
 from phagompi.setup.preflight import preflight
 from phagompi.setup.scene import (RESUMABLE_TEXT, apply_override, first_difference, format_value,
-                                  load_scene, resolve, to_toml)
+                                  load_scene, resolve, stored, to_toml)
 
 
 def resume_run(directory, overrides=(), checkpoint=None, comm=None):
@@ -30,14 +31,17 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
         raise CheckpointError(f"{rundir}: not a phagompi run directory (no {rundir.OBSERVABLES})")
     if not rundir.scene_path.exists():
         raise CheckpointError(f"{rundir}: not a complete phagompi run directory (no {rundir.SCENE})")
-    own = load_scene(str(rundir.scene_path))
+    try:
+        own = load_scene(dict(stored(rundir.read_scene()), origin=str(rundir.scene_path)))
+    except tomllib.TOMLDecodeError as exc:
+        raise CheckpointError(f"{rundir.scene_path}: not a valid scene file ({exc})") from None
     log = rundir.logger(comm)
     if checkpoint is None:
         path, header = newest_valid(rundir.checkpoints, comm, log)
     else:
         path = Path(checkpoint)
         header = collective_header(path, comm)
-    saved = json.loads(header["scene"])
+    saved = stored(json.loads(header["scene"]))
     scene = resumed_scene(path, saved, overrides, own, rundir.scene_path)
     preflight(scene, comm)
     grid = make_grid(scene, comm)

@@ -124,6 +124,11 @@ TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
 #: scene files and checkpoints that hold them still load.
 RETIRED = frozenset({("output", "observables")})
 
+#: Keys added to the schema with a default unlike what the program did before them: the value
+#: that runs stored without the key were made with.  A scene the program wrote (a checkpoint's,
+#: a run directory's scene.toml) holds every key of its day, so a missing one means "before".
+BEFORE_KEY = {("numerics", "static_init"): "pixel"}
+
 #: The keys a resume may change (the one list; every message and check is derived from it).
 RESUMABLE = ({("time", "t_end"), ("time", "progress_every"), ("numerics", "threads")}
              | {("output", k) for k in SECTIONS["output"]})
@@ -239,6 +244,17 @@ def load_scene(source=None, overrides=()):
     scene = resolve(raw)
     scene["origin"] = origin
     return scene
+
+
+def stored(raw):
+    """A scene the program wrote, with the keys added since filled as they were then
+    (:data:`BEFORE_KEY`): a run made before ``numerics.static_init`` used pixel fields, and a
+    resume must say so (its static fields come from the checkpoint)."""
+    raw = copy.deepcopy(raw)
+    for (section, key), value in BEFORE_KEY.items():
+        if isinstance(raw.get(section), dict):
+            raw[section].setdefault(key, value)
+    return raw
 
 
 def parse_value(text):
