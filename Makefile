@@ -16,7 +16,7 @@ MPIEXEC = $(if $(wildcard $(VENV)/bin/mpiexec),$(VENV)/bin/mpiexec,mpirun)
 export OMPI_MCA_rmaps_base_oversubscribe ?= 1
 # Open MPI's mpirun forwards SIGTERM/SIGINT as SIGTERM, then SIGKILLs the ranks after this many
 # seconds (its default, 1 s, is too short for the checkpoint a stopped run writes)
-export OMPI_MCA_odls_base_sigkill_timeout ?= 30
+export OMPI_MCA_odls_base_sigkill_timeout ?= 10
 ifeq ($(shell id -u),0)
 export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1

@@ -12,7 +12,7 @@
 #                   shell alone) to mpirun as SIGUSR1, which MPICH's and Open MPI's mpirun both
 #                   forward to the ranks.  Open MPI's mpirun also forwards SIGTERM (and turns
 #                   SIGINT into SIGTERM) but SIGKILLs the ranks odls_base_sigkill_timeout
-#                   seconds later (default 1 s, before a checkpoint): set here to 60 s unless
+#                   seconds later (default 1 s, before a checkpoint): set here to 30 s unless
 #                   the site or the user sets it (MPICH ignores it).
 phagompi_launch() {
     case "${PHAGOMPI_LAUNCHER:-srun}" in
@@ -22,7 +22,7 @@ phagompi_launch() {
     mpirun | mpiexec)
         local exe=.venv/bin/mpiexec status pid
         [ -x "$exe" ] || exe=mpirun
-        export OMPI_MCA_odls_base_sigkill_timeout=${OMPI_MCA_odls_base_sigkill_timeout:-60}
+        export OMPI_MCA_odls_base_sigkill_timeout=${OMPI_MCA_odls_base_sigkill_timeout:-30}
         "$exe" -n "${SLURM_NTASKS:-1}" "$@" &
         pid=$!
         trap 'kill -USR1 '"$pid"' 2>/dev/null' USR1 TERM

@@ -4,8 +4,10 @@
   into the venv as ``.venv/bin/mpiexec``); :func:`mpirun_env` the variables it needs: Open MPI's
   mpirun refuses root and more ranks than cores without them, and on SIGTERM or SIGINT it
   forwards SIGTERM to the ranks but kills them ``odls_base_sigkill_timeout`` seconds later
-  (default 1 s, too short for a checkpoint; measured with Open MPI 4.1.4, docs/setup.md).
-  MPICH ignores all of these.
+  (default 1 s, too short for a checkpoint), and itself returns 1 about twice that time after
+  the signal, however soon the ranks exit (measured with Open MPI 4.1.4, docs/setup.md).
+  MPICH ignores all of these.  :func:`stop_status` is what the launcher returns after a
+  signal stopped phagompi (status 4).
 * :func:`launcher_blocks` splits Open MPI's own notices out of a captured stream: after a rank
   exits with a non-zero status its mpirun prints a block framed by dashed rules ("Primary job
   terminated normally, but 1 process returned a non-zero exit code ...", "mpirun detected that
@@ -16,6 +18,7 @@
 """
 
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -23,10 +26,19 @@ from mpi4py import MPI
 
 OPEN_MPI = "Open MPI" in MPI.Get_library_version()
 # SIGKILL this many seconds after Open MPI's mpirun forwards SIGTERM (its default: 1 s)
-SIGKILL_TIMEOUT_S = "30"
+SIGKILL_TIMEOUT_S = "5"
 RULE = "-" * 20
 OPEN_MPI_NOTICES = ("exited with non-zero status", "returned\na non-zero exit code",
                     "non-zero exit code", "MPI_ABORT was invoked")
+
+
+def stop_status(signum, ranks):
+    """``(exit status, seconds)``: what the launcher returns after phagompi stopped on
+    ``signum`` with status 4, and how long after the signal at most (10 s for phagompi; Open
+    MPI's mpirun, on SIGTERM or SIGINT, returns 1 after two of its SIGKILL timeouts)."""
+    if ranks > 1 and OPEN_MPI and signum in (signal.SIGTERM, signal.SIGINT):
+        return 1, 10.0 + 2 * float(SIGKILL_TIMEOUT_S)
+    return 4, 10.0
 
 
 def mpirun(n, *args):

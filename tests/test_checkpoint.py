@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from launcher import mpirun, mpirun_env
+from launcher import mpirun, mpirun_env, stop_status
 from phagompi.io.checkpoint import CheckpointError, checksum, list_checkpoints
 from phagompi.core.grid import Grid
 from phagompi.runs.resume import resume_run
@@ -169,7 +169,8 @@ def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGUSR1], ids=["SIGTERM", "SIGUSR1"])
 def test_a_signal_to_mpirun_checkpoints_and_resumes_on_two_ranks(tmp_path, signum):
     # Open MPI's mpirun forwards SIGTERM too, and SIGKILLs the ranks odls_base_sigkill_timeout
-    # seconds later (mpirun_env sets 30 s; its default of 1 s kills them before the checkpoint)
+    # seconds later (mpirun_env sets 5 s; its default of 1 s kills them before the checkpoint);
+    # it then returns 1, not 4 (tests/launcher.py)
     out = tmp_path / "run"
     sets = sum((["--set", s] for s in SMALL[:-3] + ["time.t_end=400", "time.dt=0.02",
                                                      "output.checkpoint_every=0"]), [])
@@ -182,7 +183,7 @@ def test_a_signal_to_mpirun_checkpoints_and_resumes_on_two_ranks(tmp_path, signu
         time.sleep(0.2)
     proc.send_signal(signum)
     output, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 4, output
+    assert proc.returncode == stop_status(signum, 2)[0], output
     assert "checkpoint" in output and signal.Signals(signum).name in output
     assert (out / "run.status").read_text() == "interrupted\n"
     ck = list_checkpoints(out / "checkpoints")

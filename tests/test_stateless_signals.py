@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from launcher import mpirun, mpirun_env
+from launcher import mpirun, mpirun_env, stop_status
 
 
 def _descendants(pid):
@@ -68,8 +68,9 @@ def test_a_stateless_command_stops_on_a_signal_with_one_line(tmp_path, ranks, ar
     sent = time.perf_counter()
     proc.send_signal(signum)
     output, _ = proc.communicate(timeout=60)
-    assert time.perf_counter() - sent < 10.0, output
-    assert proc.returncode == 4, output
+    status, within = stop_status(signum, ranks)
+    assert time.perf_counter() - sent < within, output
+    assert proc.returncode == status, output
     assert f"stopped by {signal.Signals(signum).name}" in output, output
     assert "nothing written" in output and "Traceback" not in output
     assert "BAD TERMINATION" not in output
