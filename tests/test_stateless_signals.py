@@ -2,7 +2,8 @@
 SIGTERM or SIGUSR1 within 10 s with one line and exit status 4, like a stopped run, instead of
 being killed by the signal (exit 15 and MPICH's "BAD TERMINATION" banner before the fix).  The
 signal is sent once every rank has installed its handler (read from /proc: SigCgt).  A signal
-during the reduced solve or the 3D build is acted on when that piece ends (not polled inside)."""
+during the reduced solve or the 3D build is acted on when that piece ends (not polled inside:
+the test signals reduced-vs-3d once its 3D run steps)."""
 
 import signal
 import subprocess
@@ -46,7 +47,7 @@ def _pythons(pid):
 @pytest.mark.parametrize("ranks,args,signum", [
     (1, ["bench", "fft", "--n", "32", "--repeat", "10000000"], signal.SIGTERM),
     (2, ["bench", "step", "--n", "32", "--steps", "10000000"], signal.SIGTERM),
-    (2, ["reduced-vs-3d", "--dx", "1.0", "--dt", "1e-6", "--times", "1e-3"], signal.SIGUSR1),
+    (2, ["reduced-vs-3d", "--dx", "1.0", "--dt", "1e-6", "--times", "1e-6,1e-3"], signal.SIGUSR1),
 ], ids=["bench-fft-1", "bench-step-2", "reduced-vs-3d-2"])
 def test_a_stateless_command_stops_on_a_signal_with_one_line(tmp_path, ranks, args, signum):
     cmd = [sys.executable, "-m", "phagompi.commands.cli", *args, *(
@@ -61,9 +62,9 @@ def test_a_stateless_command_stops_on_a_signal_with_one_line(tmp_path, ranks, ar
         if len(ranks_up) == ranks:
             break
         time.sleep(0.2)
-    if args[0] == "reduced-vs-3d":           # past the reduced solve, into the 3D build
-        head = proc.stdout.readline()
-        assert head.startswith("reduced model:"), head
+    if args[0] == "reduced-vs-3d":           # past the reduced solve and the 3D build: stepping
+        head = [proc.stdout.readline(), proc.stdout.readline()]
+        assert head[0].startswith("reduced model:") and "t~ 1e-06" in head[1], head
     time.sleep(1.0)                          # into the timed loop (no harm if still building)
     sent = time.perf_counter()
     proc.send_signal(signum)
