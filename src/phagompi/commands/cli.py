@@ -60,11 +60,11 @@ def cmd_bench_step(args):
             "FFT floor = the step's own transforms run bare on the same grid; RSS = peak, max "
             "over ranks")
     print0(f"{'n':>5} {'ranks':>5} {'layout':>12} {'threads':>7} {'dtype':>8} {'ms/step':>9} "
-            f"{'FFT floor':>9} {'ratio':>6} {'peak RSS MB':>11} {'transforms':>10}")
+            f"{'FFT floor':>9} {'ratio':>6} {'ms/RHS':>8} {'peak RSS MB':>11} {'transforms':>10}")
     for r in rows:
         print0(f"{r['n']:>5} {r['ranks']:>5} {r['layout']:>12} {r['threads']:>7} {r['dtype']:>8} "
-                f"{r['step_ms']:9.1f} {r['floor_ms']:9.1f} {r['ratio']:6.2f} {r['rss_mb']:11.0f} "
-                f"{r['backward']:>4}b+{r['forward']}f")
+                f"{r['step_ms']:9.1f} {r['floor_ms']:9.1f} {r['ratio']:6.2f} {r['rhs_ms']:8.2f} "
+                f"{r['rss_mb']:11.0f} {r['backward']:>4}b+{r['forward']}f")
     if args.csv and MPI.COMM_WORLD.Get_rank() == 0:
         import csv
         import os
@@ -233,7 +233,8 @@ def build_parser():
     st = bsub.add_parser("step", help="time one model step against its FFT floor")
     st.add_argument("--n", type=int, nargs="+", default=[64])
     st.add_argument("--steps", type=int, default=10)
-    st.add_argument("--scheme", default="paper", choices=["paper", "etdrk2"])
+    st.add_argument("--scheme", default="paper", choices=["paper", "etdrk2", "adaptive"],
+                    help="adaptive: dt chosen by its controller, as in a run")
     st.add_argument("--dtype", nargs="+", default=["float64"], choices=list(DTYPES))
     st.add_argument("--threads", type=int, default=1,
                     help="FFTW and numexpr threads per rank (default 1)")

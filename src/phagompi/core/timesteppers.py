@@ -38,7 +38,11 @@ next step size in ``dt_next`` either way; the error of a step is the ``norm`` it
 (default :func:`relative_rms`).  A scheme is a class with its stages written as fused
 element-wise update texts (``STAGE``, ``CORRECT``, ...), evaluated by ``grid.backend.evaluate``
 (a numba loop, numexpr or a CUDA kernel), and ``_make(z)``, the factors of ``z = L dt`` it
-needs; :meth:`Integrator.set_dt` caches them for the last few step sizes.  ``arrays``: the
+needs; :meth:`Integrator.set_dt` caches them for the last few step sizes.  The adaptive
+scheme, whose dt changes every step, makes them on the distinct values of k^2 only and
+spreads them with one gather each (:meth:`Integrator.k2_table`): the same bits as on the
+whole grid, without the transcendental functions per mode that made its step 1.47x a fixed
+one per right-hand side (issue 24).  ``arrays``: the
 spectral arrays a step holds at its peak per state component (state, stages, right-hand
 sides) and the real spectral-shaped factors per linear coefficient (what the memory estimate
 counts).
@@ -134,11 +138,13 @@ class Integrator:
     stages = 1
     adaptive = False
     arrays = (2, 1)     # (spectral arrays per component, factors per linear coefficient)
+    tabulate = False    # factors from a table over the distinct k^2 (a scheme whose dt changes)
 
     def __init__(self, grid, linear, dt):
         self.grid, self.xp = grid, grid.xp
         self.linear = list(linear)
         self._cache = {}
+        self._k2_table = None
         self.dt = None
         self.set_dt(dt)
         self.dt_next = self.dt     # the step the next call takes by default
@@ -150,11 +156,28 @@ class Integrator:
         if factors is None:
             if len(self._cache) >= FACTOR_CACHE:
                 self._cache.pop(next(iter(self._cache)))
-            k2 = self.grid.k2
-            factors = {coef: self._make((-coef[0] * k2 - coef[1]) * self.dt)
-                       for coef in set(self.linear)}
+            factors = {coef: self._factors_of(coef) for coef in set(self.linear)}
             self._cache[self.dt] = factors
         self._factors = factors
+
+    def _factors_of(self, coef):
+        """The factors of ``z = (-D k^2 - c) dt`` for the coefficient ``coef = (D, c)``: made
+        on the grid directly, or (``tabulate``) on the distinct values of k^2 and spread by
+        the grid's index of them -- the same operations on the same numbers, so the same bits,
+        at a cost of one gather per factor instead of the transcendental functions per mode."""
+        if not self.tabulate:
+            return self._make((-coef[0] * self.grid.k2 - coef[1]) * self.dt)
+        values, index = self.k2_table()
+        return tuple(self.xp.take(f, index) for f in self._make((-coef[0] * values - coef[1]) * self.dt))
+
+    def k2_table(self):
+        """(the distinct values of the local k^2, the int32 index of each mode into them),
+        made once: a box of n^3 modes has at most about 3 (n/2)^2 distinct |k|^2."""
+        if self._k2_table is None:
+            k2 = self.grid.k2
+            values, index = self.xp.unique(k2, return_inverse=True)
+            self._k2_table = (values, index.reshape(k2.shape).astype(self.xp.int32))
+        return self._k2_table
 
     def _make(self, z):
         return (self.xp.exp(z),)
@@ -291,6 +314,7 @@ class AdaptiveETDRK2(ETDRK2):
 
     name = "adaptive"
     adaptive = True
+    tabulate = True      # a new dt every step: its factors from the k^2 table (k2_table)
     arrays = (6, 12)     # the factors of the last FACTOR_CACHE step sizes
 
     def __init__(self, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8, norm=None):

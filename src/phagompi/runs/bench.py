@@ -3,7 +3,10 @@
 ``time_steps`` reports a step against its FFT floor: the time of exactly the transforms one
 step does (counted by instrumenting the grid for one step), run bare on the same grid in the
 same process -- FFTW or cuFFT on scratch arrays, no copies, no element-wise work -- so the
-ratio is what the rest of the step costs on top of the transforms it cannot avoid.
+ratio is what the rest of the step costs on top of the transforms it cannot avoid.  The
+``adaptive`` scheme is timed as a run steps it: its controller picks every dt (from 1e-3 s, to
+the scene's ``time.tol``), so each step pays for its new factors; ``rhs_ms`` is the wall time
+per right-hand side (rejected trials included), the unit in which schemes compare.
 """
 
 from __future__ import annotations
@@ -119,10 +122,12 @@ def time_transforms(sizes, repeat=5, dtypes=("float64",), decompositions=("penci
     return rows
 
 
-def time_each_step(problem, integrator, steps, step0=0, sync=None):
+def time_each_step(problem, integrator, steps, step0=0, sync=None, evaluations=None):
     """Advance ``problem`` by ``steps`` steps (a :class:`Simulation` from step ``step0``); the
     wall seconds of each: ranks aligned before it, the device synchronised (``sync``) after
-    it, the maximum over the ranks."""
+    it, the maximum over the ranks.  An adaptive integrator steps as in a run: its controller
+    picks each dt (a new one nearly every step), a rejected trial counts in the step's time;
+    ``evaluations`` (a list) receives the right-hand sides the steps took."""
     from phagompi.simulation.loop import Simulation
     from phagompi.simulation.schedules import Schedule
 
@@ -136,12 +141,17 @@ def time_each_step(problem, integrator, steps, step0=0, sync=None):
     def end(sim):
         sync()
         times.append(comm.allreduce(time.perf_counter() - start[0], op=_comm.MAX))
+        if len(times) >= steps:
+            sim.stop()
 
     dt = integrator.dt
-    sim = Simulation(problem, integrator, (step0 + steps) * dt, t0=step0 * dt, step0=step0)
+    t_end = 1e9 if integrator.adaptive else (step0 + steps) * dt
+    sim = Simulation(problem, integrator, t_end, t0=step0 * dt, step0=step0)
     sim.add_callback(Schedule.steps(1), begin, name="start the clock", callsite="before_step")
     sim.add_callback(Schedule.steps(1), end, name="stop the clock")
     sim.run()
+    if evaluations is not None:
+        evaluations.append(sim.rhs_evaluations)
     return times
 
 
@@ -173,17 +183,23 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
                         threads=threads)
             problem = build(scene, comm=comm, grid=grid)
             model = problem.model
-            integ = make_integrator(scheme, grid, model.linear_coefficients(), 1e-3)
+            t = scene["time"]
+            integ = make_integrator(scheme, grid, model.linear_coefficients(), 1e-3, tol=t["tol"],
+                                    dt_max=t["dt_max"], dt_min=t["dt_min"], norm=model.error_norm)
             nb, nf, problem.state = count_transforms(
-                grid, lambda: integ.step(problem.state, 0.0, model.nonlinear).state)
-            times = time_each_step(problem, integ, steps)
+                grid, lambda: integ.step(problem.state, 0.0, model.nonlinear, dt=1e-3).state)
+            integ.dt_next = 1e-3
+            evaluations = []
+            times = time_each_step(problem, integ, steps, evaluations=evaluations)
             rss = comm.allreduce(peak_rss_mb(), op=_comm.MAX)
             floor = transform_floor(grid, nb, nf, repeat=repeat_floor)
             step = 1e3 * statistics.median(times)
             layout = f"{decomposition} {'x'.join(map(str, grid.process_grid))}"
             rows.append(dict(n=n, scheme=scheme, dtype=dtype, ranks=comm.Get_size(), threads=threads,
                              layout=layout, step_ms=step, min_ms=1e3 * min(times), floor_ms=floor,
-                             ratio=step / floor, rss_mb=rss, backward=nb, forward=nf))
+                             ratio=step / floor, rss_mb=rss, backward=nb, forward=nf,
+                             rhs_ms=1e3 * sum(times) / evaluations[0],
+                             floor_rhs_ms=floor / integ.stages, dt_last=integ.dt))
             grid.close()
             del problem, model, integ, grid
             gc.collect()          # the next case's peak RSS must not hold this one's arrays

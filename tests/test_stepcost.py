@@ -1,0 +1,107 @@
+"""The cost of a step (issue 24).
+
+* The adaptive scheme makes its exponential factors on the distinct values of k^2 and spreads
+  them with a gather: the same bits as the factors made on the whole grid (a dt one ulp away
+  gives other bits, so the comparison can tell), made from a table much smaller than the grid,
+  and a revisited dt is served from the cache without new work.
+* ``bench step --scheme adaptive`` steps as a run does: the controller's dt, a new one nearly
+  every step, and the right-hand sides counted.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from phagompi.core.grid import Grid
+from phagompi.core.timesteppers import AdaptiveETDRK2, make_integrator
+
+pytestmark = pytest.mark.mpi
+
+LINEAR = [(1.0, 0.0), (0.1, 1.0 / 30.0), (0.1, 1.0 / 30.0), (0.1, 1.0 / 30.0)]
+
+
+@pytest.mark.parametrize("shape, dx", [((16, 16, 16), 1.6), ((12, 10, 14), 0.8), ((9, 8, 7), 1.3)])
+def test_tabulated_factors_are_the_direct_ones_bit_for_bit(shape, dx):
+    grid = Grid(shape, dx)
+    tab = make_integrator("adaptive", grid, LINEAR, 0.01)
+    direct = make_integrator("etdrk2", grid, LINEAR, 0.01)
+    assert tab.tabulate and not direct.tabulate
+    for dt in (0.01, 1e-6, 0.0371, 0.7, 1.0):
+        tab.set_dt(dt)
+        direct.set_dt(dt)
+        for coef in set(LINEAR):
+            for a, b in zip(tab._factors[coef], direct._factors[coef]):
+                assert a.shape == b.shape and a.dtype == b.dtype
+                assert np.array_equal(a, b)
+    # the comparison can fail: one ulp more of dt changes the factors
+    direct.set_dt(math.nextafter(1.0, 2.0))
+    tab.set_dt(1.0)
+    assert not np.array_equal(tab._factors[LINEAR[1]][0], direct._factors[LINEAR[1]][0])
+
+
+def test_the_factors_come_from_a_table_smaller_than_the_grid_and_the_cache_is_hit(monkeypatch):
+    grid = Grid((16, 16, 16), 1.0)
+    sizes = []
+    orig = AdaptiveETDRK2._make
+
+    def make(self, z):
+        sizes.append(z.size)
+        return orig(self, z)
+
+    monkeypatch.setattr(AdaptiveETDRK2, "_make", make)
+    integ = make_integrator("adaptive", grid, LINEAR, 0.01)
+    values, index = integ.k2_table()
+    assert sizes == [values.size] * 2                   # one table per distinct coefficient
+    assert values.size < grid.k2.size / 4
+    assert index.dtype == np.int32 and index.shape == grid.k2.shape
+    first = integ._factors
+    integ.set_dt(0.02)
+    integ.set_dt(0.01)                                  # revisited: from the cache
+    assert len(sizes) == 4 and integ._factors is first
+
+
+def test_the_adaptive_error_control_holds_with_tabulated_factors():
+    """The demo at 16^3: every accepted step's error is within tol, a too large dt is
+    rejected, and the same steps with factors made on the whole grid give the same bits."""
+    from phagompi.setup.build import build
+    from phagompi.setup.scene import load_scene
+
+    scene = load_scene("demo", ["grid.n=16", "grid.dx=2.0", "cell.radius=8",
+                                "particles.0.radius=3", "numerics.reference=none",
+                                "model.static_relax_time=0.1"])
+    runs = []
+    for tabulate in (True, False):
+        problem = build(scene)
+        model = problem.model
+        integ = make_integrator("adaptive", problem.grid, model.linear_coefficients(), 0.01,
+                                tol=1e-4, norm=model.error_norm)
+        integ.tabulate = tabulate
+        integ._cache.clear()
+        integ.set_dt(0.01)
+        state, t, errs, verdicts = problem.state, 0.0, [], []
+        for _ in range(6):
+            dt = integ.dt_next
+            new, err, ok = integ.step(state, t, model.nonlinear)
+            errs.append(err)
+            verdicts.append(ok)
+            if ok:
+                state, t = new, t + dt
+        big = integ.step(state, t, model.nonlinear, dt=5.0)
+        runs.append((errs, verdicts, state, big))
+    (errs, verdicts, state, big), (errs2, _, state2, _) = runs
+    assert all(e <= 1e-4 for e, ok in zip(errs, verdicts) if ok) and any(verdicts)
+    assert not big.accepted and big.error > 1e-4
+    assert errs == errs2 and all(np.array_equal(a, b) for a, b in zip(state, state2))
+
+
+def test_bench_times_the_adaptive_step_as_a_run_does():
+    from phagompi.runs.bench import time_steps
+
+    row, = time_steps([16], steps=4, scheme="adaptive", repeat_floor=1)
+    assert row["scheme"] == "adaptive"
+    assert row["rhs_ms"] > 0 and row["floor_rhs_ms"] == pytest.approx(row["floor_ms"] / 2)
+    # the controller grew dt from 1e-3 (by up to 1.5x a step): the steps were not at a fixed dt
+    assert 1.2e-3 < row["dt_last"] <= 1e-3 * 1.5 ** 5
+    fixed, = time_steps([16], steps=2, scheme="etdrk2", repeat_floor=1)
+    assert fixed["dt_last"] == 1e-3
