@@ -54,7 +54,7 @@ def test_the_factors_come_from_a_table_smaller_than_the_grid_and_the_cache_is_hi
     values, index = integ.k2_table()
     assert sizes == [values.size] * 2                   # one table per distinct coefficient
     assert values.size < grid.k2.size / 4
-    assert index.dtype == np.int32 and index.shape == grid.k2.shape
+    assert index.dtype == np.intp and index.shape == grid.k2.shape
     first = integ._factors
     integ.set_dt(0.02)
     integ.set_dt(0.01)                                  # revisited: from the cache

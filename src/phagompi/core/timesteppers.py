@@ -154,29 +154,35 @@ class Integrator:
         self.dt = float(dt)
         factors = self._cache.get(self.dt)
         if factors is None:
+            spare = {}
             if len(self._cache) >= FACTOR_CACHE:
-                self._cache.pop(next(iter(self._cache)))
-            factors = {coef: self._factors_of(coef) for coef in set(self.linear)}
+                spare = self._cache.pop(next(iter(self._cache)))
+            factors = {coef: self._factors_of(coef, spare.get(coef)) for coef in set(self.linear)}
             self._cache[self.dt] = factors
         self._factors = factors
 
-    def _factors_of(self, coef):
+    def _factors_of(self, coef, spare=None):
         """The factors of ``z = (-D k^2 - c) dt`` for the coefficient ``coef = (D, c)``: made
         on the grid directly, or (``tabulate``) on the distinct values of k^2 and spread by
         the grid's index of them -- the same operations on the same numbers, so the same bits,
-        at a cost of one gather per factor instead of the transcendental functions per mode."""
+        at a cost of one gather per factor instead of the transcendental functions per mode;
+        the gathers write into ``spare`` (the factors of an evicted step size) where given."""
         if not self.tabulate:
             return self._make((-coef[0] * self.grid.k2 - coef[1]) * self.dt)
         values, index = self.k2_table()
-        return tuple(self.xp.take(f, index) for f in self._make((-coef[0] * values - coef[1]) * self.dt))
+        table = self._make((-coef[0] * values - coef[1]) * self.dt)
+        if spare is None:
+            return tuple(self.xp.take(f, index) for f in table)
+        return tuple(self.xp.take(f, index, out=o) for f, o in zip(table, spare))
 
     def k2_table(self):
-        """(the distinct values of the local k^2, the int32 index of each mode into them),
-        made once: a box of n^3 modes has at most about 3 (n/2)^2 distinct |k|^2."""
+        """(the distinct values of the local k^2, the index of each mode into them, intp so
+        that a gather converts nothing), made once: n^3 modes have at most about 3 (n/2)^2
+        distinct |k|^2."""
         if self._k2_table is None:
             k2 = self.grid.k2
             values, index = self.xp.unique(k2, return_inverse=True)
-            self._k2_table = (values, index.reshape(k2.shape).astype(self.xp.int32))
+            self._k2_table = (values, index.reshape(k2.shape).astype(self.xp.intp))
         return self._k2_table
 
     def _make(self, z):

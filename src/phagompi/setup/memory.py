@@ -83,7 +83,7 @@ def array_counts(scene):
         stages, factors = max(stages, ref[0]), max(factors, ref[1])
     nf = 4 if actin else 1
     spectral = stages * nf + 1                              # state, stages; the operators' scratch
-    # + the int32 index of a tabulating scheme's k^2 table (half a real array, counted as one)
+    # + the index (intp) of a tabulating scheme's k^2 table
     real_spectral = (factors * (2 if actin else 1) + 2 + (scene["numerics"]["dealias"] == "2/3")
                      + SCHEMES[scene["time"]["scheme"]].tabulate)
     return real, spectral, real_spectral
