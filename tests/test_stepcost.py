@@ -105,3 +105,55 @@ def test_bench_times_the_adaptive_step_as_a_run_does():
     assert 1.2e-3 < row["dt_last"] <= 1e-3 * 1.5 ** 5
     fixed, = time_steps([16], steps=2, scheme="etdrk2", repeat_floor=1)
     assert fixed["dt_last"] == 1e-3
+
+
+def test_w_is_an_output_of_the_fused_loop_with_the_same_bits(monkeypatch):
+    """With the implicit constraint, w = rho (1 - rho) comes out of the fused loop (no pass of
+    its own) and its transform w_hat is numexpr's separate pass bit for bit."""
+    from phagompi.core import backend
+    from phagompi.physics import terms
+    from phagompi.setup.build import build
+    from phagompi.setup.scene import load_scene
+
+    def rhs():
+        pr = build(load_scene("demo", ["grid.n=24", "grid.dx=1.6", "cell.radius=8",
+                                       "particles.0.radius=3", "numerics.reference=none",
+                                       "model.static_relax_time=0.1"]))
+        texts = []
+        orig = backend.Backend.evaluate
+
+        def evaluate(self, text, v, out=None):
+            texts.append(text)
+            return orig(self, text, v, out=out)
+
+        monkeypatch.setattr(backend.Backend, "evaluate", evaluate)
+        n = pr.model.nonlinear(pr.state, 0.0)
+        monkeypatch.setattr(backend.Backend, "evaluate", orig)
+        return pr.model, n, texts
+
+    model, fused, texts = rhs()
+    assert model._loop is not None and model._loop.results[-1] == terms.DOUBLE_WELL_WEIGHT
+    assert terms.DOUBLE_WELL_WEIGHT not in texts
+    monkeypatch.setenv("PHAGOMPI_JIT", "0")
+    _, plain, texts = rhs()
+    assert terms.DOUBLE_WELL_WEIGHT in texts
+    assert np.array_equal(fused.coupling.w, plain.coupling.w)
+    assert all(getattr(fused.coupling, k) == getattr(plain.coupling, k)
+        for k in ("index", "gain", "excess", "source", "weight"))
+    assert all(np.array_equal(a, b) for a, b in zip(fused.arrays, plain.arrays))
+
+
+@pytest.mark.parametrize("bad, field", [(math.nan, 0), (math.inf, 2), (-math.inf, 3), (None, None)])
+def test_the_finite_check_by_sums_finds_one_bad_mode(bad, field):
+    from phagompi.simulation.callbacks import nonfinite_fields
+
+    grid = Grid((8, 8, 8), 1.0)
+    rng = np.random.default_rng(grid.rank)
+    state = [grid.forward(rng.standard_normal(grid.physical.shape)) for _ in range(4)]
+    if bad is not None and grid.rank == grid.size - 1:
+        state[field][1, 2, 1] = complex(0.0, bad) if field == 2 else bad
+    got = nonfinite_fields(grid, state)
+    assert got == (0 if bad is None else 1 << field)
+    if bad is not None and field == 3:        # +inf and -inf in one field: the sum is nan
+        state[3][0, 1, 1] = math.inf
+        assert nonfinite_fields(grid, state) == 1 << 3

@@ -63,10 +63,14 @@ def aligned_like(ref, zero=True):
     return raw[shift:shift + nbytes].view(ref.dtype).reshape(ref.shape)
 
 
-def _fits(a, ref):
-    """Can FFTW run the plan made for ``ref`` on ``a`` (new-array execute)?"""
-    return (isinstance(a, numpy.ndarray) and a.shape == ref.shape and a.dtype == ref.dtype
-            and a.flags.c_contiguous and (a.ctypes.data - ref.ctypes.data) % ALIGN == 0)
+def _fits(a, ref, ref_address=None):
+    """Can FFTW run the plan made for ``ref`` on ``a`` (new-array execute)?  ``ref_address``:
+    ``ref.ctypes.data`` where the caller holds it (reading an address costs microseconds)."""
+    if not (isinstance(a, numpy.ndarray) and a.shape == ref.shape and a.dtype == ref.dtype
+            and a.flags.c_contiguous):
+        return False
+    ref_address = ref.ctypes.data if ref_address is None else ref_address
+    return (a.ctypes.data - ref_address) % ALIGN == 0
 
 
 class _PFFTShapes:
@@ -100,6 +104,7 @@ class FFTWEngine(_PFFTShapes):
         self.transfers = list(pfft.transfer)    # the all-to-all between stages
         self.real_ref = self.stages[0].fwd.input_array
         self.spec_ref = self.stages[-1].fwd.output_array
+        self._real_at, self._spec_at = self.real_ref.ctypes.data, self.spec_ref.ctypes.data
         self.scale = 1.0 / float(numpy.prod(pfft.global_shape(False)))
 
     def empty(self, shape, dtype, zero=True):
@@ -112,11 +117,11 @@ class FFTWEngine(_PFFTShapes):
     def forward(self, u, out, overwrite_input=False, mask=None):
         """out = (mask *) FFT(u) / N; ``u`` is destroyed only when ``overwrite_input``."""
         first, last = self.stages[0], self.stages[-1]
-        src = u if overwrite_input and _fits(u, self.real_ref) else None
+        src = u if overwrite_input and _fits(u, self.real_ref, self._real_at) else None
         if src is None:
             numpy.copyto(self.real_ref, u)
             src = self.real_ref
-        direct = _fits(out, self.spec_ref)
+        direct = _fits(out, self.spec_ref, self._spec_at)
         dst = out if direct else self.spec_ref
         if len(self.stages) == 1:
             first.fwd(src, dst, implicit=True)
@@ -137,11 +142,11 @@ class FFTWEngine(_PFFTShapes):
     def backward(self, u_hat, out, overwrite_input=False):
         """out = inverse FFT(u_hat), unscaled; ``u_hat`` is destroyed only when ``overwrite_input``."""
         first, last = self.stages[0], self.stages[-1]
-        src = u_hat if overwrite_input and _fits(u_hat, self.spec_ref) else None
+        src = u_hat if overwrite_input and _fits(u_hat, self.spec_ref, self._spec_at) else None
         if src is None:
             numpy.copyto(self.spec_ref, u_hat)
             src = self.spec_ref
-        direct = _fits(out, self.real_ref)
+        direct = _fits(out, self.real_ref, self._real_at)
         dst = out if direct else self.real_ref
         if len(self.stages) == 1:
             first.bck(src, dst, implicit=True)

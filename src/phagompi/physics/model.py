@@ -27,9 +27,9 @@ memory estimate.  The model knows nothing of the integrator.
 Cost of one right-hand side (one particle with actin, the common case): 7 backward transforms
 (rho, the three components of grad rho, p) and 4 forward ones (the rho terms, the three actin
 components), a fifth forward one for w = rho (1 - rho) with the implicit volume constraint
-(the default), plus 6 backward ones for the Hessian when the surface-tension correction is on;
-7 spectral passes to feed them (a copy of rho_hat and of each p_hat, because FFTW's
-complex-to-real transform destroys its input, and i k rho_hat per gradient component); one
+(the default; an output of the fused loop, else a pass of its own), plus 6 backward ones for
+the Hessian when the surface-tension correction is on; 7 spectral passes to feed them (a copy
+of rho_hat and of each p_hat, because FFTW's complex-to-real transform destroys its input, and i k rho_hat per gradient component); one
 reduction (delta, or the three integrals of the implicit constraint); and the element-wise
 passes, each written into a work array that its forward transform may then destroy: one compiled loop for every term (engine numba), or
 1 + (bodies with actin sources) + 3 passes (numexpr, CUDA: the rho terms, each s_b, the three
@@ -211,8 +211,10 @@ class PhagocytosisModel:
         self._check_contract()
         self._loop = None
         if self._fuse:
+            # with the implicit constraint, w = rho (1 - rho) is the loop's fifth output
             self._loop = jit.FusedLoop(self._temps, [self._rho_text] + [
-                e or "0.0 * gx" for e in self._actin_texts])
+                e or "0.0 * gx" for e in self._actin_texts]
+                + [terms.DOUBLE_WELL_WEIGHT] * self.implicit_constraint)
         return True
 
     def _check_contract(self):
@@ -277,17 +279,21 @@ class PhagocytosisModel:
     def _fused(self, scratch, out):
         """Every element-wise term in one compiled loop (:class:`jit.FusedLoop`): the same
         texts as the separate passes, so the same bits.  The results go to scratch and to rho,
-        gx, gy (all read before any is written).  False: not done (logged once)."""
+        gx, gy, and w (the implicit constraint's) to gz (all read before any is written).
+        Returns w_hat (None without the implicit constraint), or False: not done (logged
+        once)."""
         v = self._variables
-        targets = [scratch, v["rho"], v["gx"], v["gy"]]
+        targets = [scratch, v["rho"], v["gx"], v["gy"]] + [v["gz"]] * self.implicit_constraint
         if not self._loop(v, targets):
             _log.warning("kernels: the fused loop does not apply (%s); separate passes instead",
                         self._loop.refused)
             self._loop = None
             return False
-        for i, a in enumerate(targets):
+        for i, a in enumerate(targets[:4]):
             self.grid.forward(a, out[i], overwrite_input=True)
-        return True
+        if self.implicit_constraint:
+            return self.grid.forward(targets[4], overwrite_input=True)
+        return None
 
     def nonlinear(self, state, t):
         """Spectral coefficients of every non-linear-constant term of eqs. (1)-(2): an
@@ -300,15 +306,14 @@ class PhagocytosisModel:
         scratch = self._work.scratch
         v = self._variables
         out = [g.empty_spectral() for _ in state]
-        if self.implicit_constraint:
-            # w = rho (1 - rho) before rho's array is reused; delta = 1/2, the rest goes to
-            # the integrator as the Coupling
-            v["delta"] = 0.5
-            w_hat = g.forward(g.backend.evaluate(terms.DOUBLE_WELL_WEIGHT, v, out=scratch),
-                              overwrite_input=True)
-        else:
-            v["delta"] = self.volume_constraint(rho)
-        if not (self._loop is not None and self._fused(scratch, out)):
+        # delta = 1/2 with the implicit constraint: the rest goes to the integrator as the
+        # Coupling, with w = rho (1 - rho) (from the fused loop, or a pass of its own first)
+        v["delta"] = 0.5 if self.implicit_constraint else self.volume_constraint(rho)
+        w_hat = False if self._loop is None else self._fused(scratch, out)
+        if w_hat is False:
+            if self.implicit_constraint:    # before rho's array is reused
+                w_hat = g.forward(g.backend.evaluate(terms.DOUBLE_WELL_WEIGHT, v, out=scratch),
+                                  overwrite_input=True)
             self._separate_passes(state, grad_rho, scratch, out)
         coupling = None
         if self.implicit_constraint:

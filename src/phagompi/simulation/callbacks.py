@@ -117,11 +117,13 @@ class ObservablesOutput:
 
 def nonfinite_fields(grid, state):
     """One reduction: a bit per field of ``state`` that is not finite on some rank (0: all
-    finite)."""
-    xp = grid.xp
+    finite).  A field is tested by its sum (one read pass, no temporary): a nan or an inf
+    anywhere makes the sum nan or inf, and a sum that overflows from finite values (|u| near
+    1e308 / modes) marks a blown-up field as well."""
     local = 0
     for k, s in enumerate(state):
-        if not bool(xp.all(xp.isfinite(s))):
+        total = complex(s.sum())
+        if not (math.isfinite(total.real) and math.isfinite(total.imag)):
             local |= 1 << k
     return grid.comm.allreduce(local, op=MPI.BOR)
 
