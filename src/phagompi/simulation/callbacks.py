@@ -17,6 +17,7 @@ import csv
 import math
 import os
 
+import numpy
 from mpi4py import MPI
 
 from phagompi.physics.observables import rho_out_of_range
@@ -122,7 +123,8 @@ def nonfinite_fields(grid, state):
     1e308 / modes) marks a blown-up field as well."""
     local = 0
     for k, s in enumerate(state):
-        total = complex(s.sum())
+        with numpy.errstate(invalid="ignore", over="ignore"):   # inf - inf: the nan we look for
+            total = complex(s.sum())
         if not (math.isfinite(total.real) and math.isfinite(total.imag)):
             local |= 1 << k
     return grid.comm.allreduce(local, op=MPI.BOR)
