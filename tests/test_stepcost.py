@@ -157,3 +157,76 @@ def test_the_finite_check_by_sums_finds_one_bad_mode(bad, field):
     if bad is not None and field == 3:        # +inf and -inf in one field: the sum is nan
         state[3][0, 1, 1] = math.inf
         assert nonfinite_fields(grid, state) == 1 << 3
+
+
+def _shared_cache(tmp_path, monkeypatch):
+    from mpi4py import MPI
+
+    d = MPI.COMM_WORLD.bcast(str(tmp_path), root=0)
+    monkeypatch.setenv("PHAGOMPI_CACHE", d)
+    return d
+
+
+def _small_demo(*sets):
+    from phagompi.setup.scene import load_scene
+
+    return load_scene("demo", ["grid.n=16", "grid.dx=2.0", "cell.radius=8", "particles.0.radius=3",
+                               "numerics.reference=none", "model.static_relax_time=0.3", *sets])
+
+
+def test_the_relaxed_static_fields_are_cached_with_their_bits(tmp_path, monkeypatch):
+    from phagompi.setup import build as build_module
+
+    _shared_cache(tmp_path, monkeypatch)
+    first = build_module.build(_small_demo())
+    relaxed = []
+    orig = build_module.smooth_field
+    monkeypatch.setattr(build_module, "smooth_field",
+                        lambda *a, **k: relaxed.append(1) or orig(*a, **k))
+    second = build_module.build(_small_demo())
+    assert relaxed == []                                     # served from the cache
+    for a, b in zip(first.model.bodies, second.model.bodies):
+        assert np.array_equal(a.Phi, b.Phi) and a.Phi is not b.Phi
+    other = build_module.build(_small_demo("model.static_relax_time=0.2"))   # another key
+    assert relaxed == [1]
+    assert not np.array_equal(other.model.bodies[0].Phi, first.model.bodies[0].Phi)
+
+
+@pytest.mark.parametrize("damage", ["bytes", "parameters"])
+def test_a_damaged_static_field_is_refused_on_every_rank_and_made_again(tmp_path, monkeypatch,
+                                                                         caplog, damage):
+    import json
+
+    from mpi4py import MPI
+
+    from phagompi.setup import build as build_module
+
+    d = _shared_cache(tmp_path, monkeypatch)
+    first = build_module.build(_small_demo())
+    comm = MPI.COMM_WORLD
+    if comm.Get_rank() == comm.Get_size() - 1:          # one rank's part only
+        from pathlib import Path
+        if damage == "bytes":
+            npy = sorted(Path(d, "static").glob(f"*.{comm.Get_size()}.{comm.Get_rank()}.npy"))[0]
+            raw = bytearray(npy.read_bytes())
+            raw[-3] ^= 0x40
+            npy.write_bytes(bytes(raw))
+        else:
+            meta = sorted(Path(d, "static").glob(f"*.{comm.Get_size()}.{comm.Get_rank()}.json"))[0]
+            head = json.loads(meta.read_text())
+            head["parameters"]["D"] = 123.0
+            meta.write_text(json.dumps(head))
+    comm.Barrier()
+    relaxed = []
+    orig = build_module.smooth_field
+    monkeypatch.setattr(build_module, "smooth_field",
+                        lambda *a, **k: relaxed.append(1) or orig(*a, **k))
+    with caplog.at_level("WARNING", logger="phagompi.static_cache"):
+        again = build_module.build(_small_demo())
+    assert relaxed == [1]                                   # every rank computed it again
+    if comm.Get_rank() == comm.Get_size() - 1:
+        assert ("damaged" if damage == "bytes" else "foreign") in caplog.text
+    assert np.array_equal(again.model.bodies[0].Phi, first.model.bodies[0].Phi)
+    relaxed.clear()
+    build_module.build(_small_demo())                       # the entry was replaced
+    assert relaxed == []

@@ -11,6 +11,7 @@ from phagompi.core.grid import Grid
 from phagompi.physics.model import Body, Parameters, PhagocytosisModel
 from phagompi.core.operators import Operators
 from phagompi.setup.preflight import cell_center as _cell_center, check_inside, half_extents
+from phagompi.setup import static_cache
 from phagompi.setup.scene import SceneError
 from phagompi.physics.static_fields import (interface_width, relax_indicator, smooth_field,
                                             tanh_sphere)
@@ -61,12 +62,20 @@ def _physical_shift(grid, shift):
 
 def static_field(scene, grid, ops, shape, D, shift=None):
     """A body's static field: ``numerics.static_init`` ``pixel`` (appendix A: the relaxed step
-    function) or ``smooth`` (the continuum body, :func:`smooth_field`)."""
+    function) or ``smooth`` (the continuum body, :func:`smooth_field`); from the cache of
+    relaxed fields where it holds this one (:mod:`phagompi.setup.static_cache`)."""
     m = scene["model"]
+    parts = static_cache.parameters(scene, grid, shape, D, shift)
+    field = static_cache.load(grid, parts)      # computed before with the same parameters
+    if field is not None:
+        return field
     if scene["numerics"]["static_init"] == "pixel":
-        return relax_indicator(grid, ops, _indicator(grid, shape, shift), D,
-                               m["static_relax_time"], m["static_dt"])
-    return smooth_field(grid, ops, shape, D, m["static_relax_time"], m["static_dt"], shift)
+        field = relax_indicator(grid, ops, _indicator(grid, shape, shift), D,
+                                m["static_relax_time"], m["static_dt"])
+    else:
+        field = smooth_field(grid, ops, shape, D, m["static_relax_time"], m["static_dt"], shift)
+    static_cache.store(grid, parts, field)
+    return field
 
 
 def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static=None):
