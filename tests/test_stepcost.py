@@ -230,3 +230,35 @@ def test_a_damaged_static_field_is_refused_on_every_rank_and_made_again(tmp_path
     relaxed.clear()
     build_module.build(_small_demo())                       # the entry was replaced
     assert relaxed == []
+
+
+def test_fftw_wisdom_is_kept_and_the_same_wisdom_gives_the_same_plan(tmp_path, monkeypatch):
+    from mpi4py import MPI
+    from mpi4py_fft.fftw import forget_wisdom
+
+    from phagompi.core import fft
+
+    _shared_cache(tmp_path, monkeypatch)
+    assert Grid((8, 8, 8), 1.0).planner == "FFTW_ESTIMATE"          # the default
+    assert fft.wisdom_files(MPI.COMM_WORLD)["D"].exists() is False  # estimate keeps none
+    monkeypatch.setenv("PHAGOMPI_PLANNER", "FFTW_MEASURE")
+    forget_wisdom()
+    first = Grid((16, 12, 10), 1.0)
+    assert first.planner == "FFTW_MEASURE"
+    files = fft.wisdom_files(MPI.COMM_WORLD)
+    assert files["D"].exists() and files["D"].stat().st_size > 0
+    rng = np.random.default_rng(first.rank)
+    u = rng.standard_normal(first.physical.shape)
+    results = []
+    for _ in range(2):
+        forget_wisdom()                       # a new process: only the saved wisdom
+        g = Grid((16, 12, 10), 1.0)
+        assert fft.load_wisdom(files)
+        u_hat = g.forward(u.copy())
+        results.append((u_hat, g.backward(u_hat.copy())))
+    (a, b), (c, d) = results
+    assert np.array_equal(a, c) and np.array_equal(b, d)
+    assert np.allclose(b, u, atol=1e-12)
+    monkeypatch.setenv("PHAGOMPI_PLANNER", "FFTW_FAST")
+    with pytest.raises(ValueError, match="PHAGOMPI_PLANNER = 'FFTW_FAST': allowed values"):
+        Grid((8, 8, 8), 1.0)

@@ -6,8 +6,12 @@ and a process may change it between runs.
 * ``PHAGOMPI_THREADS`` -- FFTW and numexpr threads per rank when neither the scene
   (``numerics.threads``) nor the caller names them; default 1.
 * ``PHAGOMPI_JIT`` -- ``0`` turns the compiled (numba) loops off; default on.
-* ``PHAGOMPI_CACHE`` -- the cache directory: the A_full reference results (``a_full.json``) and
-  the compiled kernels (``kernels/``); default ``~/.cache/phagompi``.
+* ``PHAGOMPI_CACHE`` -- the cache directory: the A_full reference results (``a_full.json``),
+  the compiled kernels (``kernels/``), the relaxed static fields (``static/``) and FFTW's
+  wisdom (``fftw/``); default ``~/.cache/phagompi``.
+* ``PHAGOMPI_PLANNER`` -- FFTW's planner effort for the grids that do not name one:
+  ``FFTW_ESTIMATE`` (default: repeatable plans, what the bitwise tests assume) or
+  ``FFTW_MEASURE`` / ``FFTW_PATIENT``, planned once and kept as wisdom in the cache.
 """
 
 from __future__ import annotations
@@ -34,3 +38,9 @@ def jit_enabled():
 def cache_dir():
     """``$PHAGOMPI_CACHE``, else ``~/.cache/phagompi``."""
     return Path(os.environ.get("PHAGOMPI_CACHE", Path.home() / ".cache" / "phagompi"))
+
+
+def planner():
+    """FFTW's planner effort for a grid that names none: ``$PHAGOMPI_PLANNER``, else
+    ``FFTW_ESTIMATE`` (checked by the grid)."""
+    return os.environ.get("PHAGOMPI_PLANNER", "FFTW_ESTIMATE")

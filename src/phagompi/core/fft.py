@@ -16,13 +16,23 @@ Three engines with one small interface (``shape``, ``global_shape``, ``local_sli
 * :class:`SerialEngine` -- one rank, ``numpy.fft`` or ``cupy.fft`` (cuFFT; CuPy caches the
   plans per shape and type): the single-GPU path, and the CPU path where mpi4py-fft is missing.
 
+Plans are made with FFTW_ESTIMATE unless the grid asks for a measuring planner
+(``$PHAGOMPI_PLANNER``): then FFTW's wisdom is imported from the private cache before planning
+and exported after (:func:`wisdom_files`), so that the measurement is paid once per size and
+rank layout and a later plan is the wisdom's (issue 24: at 256^3, 1 rank, MEASURE took 21 %
+off a transform pair; at 128^3 nothing, hence off by default).
+
 Every forward transform is normalised so that ``u_hat[0,0,0]`` is the mean of ``u``; backward
 transforms are not scaled.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy
+
+from phagompi import config
 
 ALIGN = 64   # bytes: at least every SIMD alignment FFTW checks
 DECOMPOSITIONS = ("pencil", "slab")   # by name; two processor counts [p0, p1] also work
@@ -52,7 +62,51 @@ def make_pfft(comm, shape, real_dtype, decomposition, planner, padding, collapse
     nproc = comm.Get_size()
     if nproc > shape[0] or (decomposition == "pencil" and nproc > shape[0] * shape[1]):
         raise ValueError(f"grid.n = {shape}: too few points for {nproc} ranks")
-    return PFFT(comm, shape, **kw)
+    if planner == "FFTW_ESTIMATE":
+        return PFFT(comm, shape, **kw)
+    files = wisdom_files(comm)
+    load_wisdom(files)
+    pfft = PFFT(comm, shape, **kw)
+    save_wisdom(files)
+    return pfft
+
+
+def wisdom_files(comm):
+    """This rank's FFTW wisdom files by precision (F: single, D: double), in the private cache
+    directory ``$PHAGOMPI_CACHE/fftw`` (None where it is not private).  Wisdom depends on the
+    rank count and the rank, so both are in the name."""
+    from phagompi.core.kernels import cachedir  # noqa: PLC0415 (only for a measuring planner)
+
+    d, why = cachedir.private(config.cache_dir() / "fftw")
+    if why or cachedir.refusal(d):
+        return None
+    tag = f"{comm.Get_size()}.{comm.Get_rank()}"
+    return {key: d / f"wisdom.{key}.{tag}" for key in ("F", "D")}
+
+
+def load_wisdom(files):
+    """Import the wisdom of ``files`` that exist (FFTW then plans from it: the same wisdom, the
+    same plan); True where any was imported."""
+    if not files:
+        return False
+    from mpi4py_fft.fftw import fftlib  # noqa: PLC0415
+
+    return any(p.exists() and fftlib[key].import_wisdom(bytearray(str(p), "utf-8")) == 1
+               for key, p in files.items() if key in fftlib)
+
+
+def save_wisdom(files):
+    """Export FFTW's accumulated wisdom into ``files`` (each written whole, then renamed)."""
+    if not files:
+        return
+    from mpi4py_fft.fftw import fftlib  # noqa: PLC0415
+
+    for key, p in files.items():
+        if key in fftlib:
+            tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+            if fftlib[key].export_wisdom(bytearray(str(tmp), "utf-8")) == 1:
+                os.chmod(tmp, 0o600)
+                os.replace(tmp, p)
 
 
 def aligned_like(ref, zero=True):

@@ -104,12 +104,14 @@ class Grid:
         for the first two axes (e.g. ``(2, 1)``).
     dealias : "none" (default), "2/3" or "3/2".
     backend : "numpy" (default) or "cupy" (one GPU, one rank).
-    planner : FFTW planner effort; "FFTW_ESTIMATE" (default) gives repeatable plans.
+    planner : FFTW planner effort (default: $PHAGOMPI_PLANNER, else "FFTW_ESTIMATE", which
+        gives repeatable plans); a measuring one keeps its plans as wisdom in the cache
+        (:func:`phagompi.core.fft.make_pfft`).
     threads : FFTW and numexpr threads per rank (default: $PHAGOMPI_THREADS, else 1).
     """
 
     def __init__(self, shape, dx, comm=None, dtype="float64", decomposition="pencil",
-                 dealias="none", backend="numpy", planner="FFTW_ESTIMATE", threads=None):
+                 dealias="none", backend="numpy", planner=None, threads=None):
         self.comm = _comm.COMM_WORLD if comm is None else comm
         self.shape = _three(shape, "grid.n", int)
         if min(self.shape) < 4:
@@ -123,9 +125,14 @@ class Grid:
         if dealias not in DEALIAS_MODES:
             raise ValueError(f"numerics.dealias = {dealias!r}: allowed values are {DEALIAS_MODES}")
         self.dealias = dealias
+        if planner is None and config.planner() not in PLANNERS:
+            raise ValueError(f"PHAGOMPI_PLANNER = {config.planner()!r}: allowed values are "
+                             f"{', '.join(PLANNERS)}")
+        planner = config.planner() if planner is None else planner
         if planner not in PLANNERS:
             raise ValueError(f"Grid(planner={planner!r}): allowed values are {PLANNERS} (FFTW's "
-                             "planner effort; runs use FFTW_ESTIMATE, which no scene key changes)")
+                             "planner effort; runs use $PHAGOMPI_PLANNER, default FFTW_ESTIMATE)")
+        self.planner = planner
         self.threads = int(config.threads() if threads is None else threads)
         if self.threads < 1:
             raise ValueError(f"threads = {threads!r}: must be at least 1")
