@@ -262,3 +262,15 @@ def test_fftw_wisdom_is_kept_and_the_same_wisdom_gives_the_same_plan(tmp_path, m
     monkeypatch.setenv("PHAGOMPI_PLANNER", "FFTW_FAST")
     with pytest.raises(ValueError, match="PHAGOMPI_PLANNER = 'FFTW_FAST': allowed values"):
         Grid((8, 8, 8), 1.0)
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_sum_of_squares_in_held_arrays_is_the_formula_bit_for_bit(dtype):
+    grid = Grid((12, 10, 8), 1.0, dtype=dtype)
+    rng = np.random.default_rng(grid.rank)
+    for _ in range(2):                         # the held arrays reused
+        u_hat = grid.forward(rng.standard_normal(grid.physical.shape).astype(grid.real_dtype))
+        local = float(np.sum(grid._hermitian_weight * (u_hat.real ** 2 + u_hat.imag ** 2),
+                             dtype=np.float64))
+        assert grid.spectral_sum_squares(u_hat) == grid.comm.allreduce(local)
+    assert grid._squares[0].dtype == grid.real_dtype

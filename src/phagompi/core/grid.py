@@ -401,10 +401,22 @@ class Grid:
         return [m * self.volume for m in total]
 
     def spectral_sum_squares(self, u_hat):
-        """sum over all modes of |u_hat|^2 (= mean of u^2 by Parseval), Hermitian pairs counted."""
+        """sum over all modes of |u_hat|^2 (= mean of u^2 by Parseval), Hermitian pairs counted.
+
+        The weighted squares ``w (re^2 + im^2)`` go into two real arrays kept for the next
+        call (the adaptive step makes five sums a step): the same products in the same order
+        as new arrays would hold, so the same sum."""
         xp = self.xp
-        local = float(xp.sum(self._hermitian_weight * (u_hat.real ** 2 + u_hat.imag ** 2),
-                             dtype=numpy.float64))
+        re, im = u_hat.real, u_hat.imag
+        held = getattr(self, "_squares", None)
+        if held is None or held[0].shape != re.shape or held[0].dtype != re.dtype:
+            held = self._squares = (xp.empty(re.shape, re.dtype), xp.empty(re.shape, re.dtype))
+        a, b = held
+        xp.multiply(re, re, out=a)
+        xp.multiply(im, im, out=b)
+        xp.add(a, b, out=a)
+        xp.multiply(self._hermitian_weight, a, out=a)
+        local = float(xp.sum(a, dtype=numpy.float64))
         return self.comm.allreduce(local, op=_comm.SUM)
 
     def all_finite(self, a):

@@ -83,9 +83,11 @@ def array_counts(scene):
         stages, factors = max(stages, ref[0]), max(factors, ref[1])
     nf = 4 if actin else 1
     spectral = stages * nf + 1                              # state, stages; the operators' scratch
-    # + the index (intp) of a tabulating scheme's k^2 table
+    # + the index (intp) of a tabulating scheme's k^2 table, and the adaptive error's two
+    # arrays of squares (Grid.spectral_sum_squares)
+    cls = SCHEMES[scene["time"]["scheme"]]
     real_spectral = (factors * (2 if actin else 1) + 2 + (scene["numerics"]["dealias"] == "2/3")
-                     + SCHEMES[scene["time"]["scheme"]].tabulate)
+                     + cls.tabulate + 2 * cls.adaptive)
     return real, spectral, real_spectral
 
 
