@@ -274,3 +274,20 @@ def test_the_sum_of_squares_in_held_arrays_is_the_formula_bit_for_bit(dtype):
                              dtype=np.float64))
         assert grid.spectral_sum_squares(u_hat) == grid.comm.allreduce(local)
     assert grid._squares[0].dtype == grid.real_dtype
+
+
+def test_a_static_field_cache_that_cannot_be_written_costs_only_a_log_line(tmp_path, monkeypatch,
+                                                                           caplog):
+    from phagompi.setup import build as build_module
+    from phagompi.setup import static_cache
+
+    _shared_cache(tmp_path, monkeypatch)
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(static_cache, "_store", full)
+    with caplog.at_level("WARNING", logger="phagompi.static_cache"):
+        problem = build_module.build(_small_demo())
+    assert "not written" in caplog.text and "No space left" in caplog.text
+    assert problem.model.bodies[0].Phi.max() > 0.5

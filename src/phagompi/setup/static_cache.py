@@ -100,7 +100,7 @@ def _read(grid, parts):
     try:
         head = json.loads(meta.read_text())
         a = numpy.load(npy, allow_pickle=False)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         return None, f"unreadable ({exc})"
     if not isinstance(head, dict) or head.get("parameters") != parts:
         return None, "foreign (its parameters are not this field's)"
@@ -126,7 +126,15 @@ def load(grid, parts):
 
 
 def store(grid, parts, field):
-    """Keep this rank's part of ``field`` (written atomically, 0600), then trim to KEEP."""
+    """Keep this rank's part of ``field`` (written atomically, 0600), then trim to KEEP; a
+    cache that cannot be written (full, read-only) costs only the next run's relaxation."""
+    try:
+        _store(grid, parts, field)
+    except OSError as exc:
+        _log.warning("static field cache: not written (%s)", exc)
+
+
+def _store(grid, parts, field):
     d, npy, meta = _paths(grid, parts)
     if cachedir.private(d)[1] or cachedir.refusal(d):
         return
