@@ -16,13 +16,23 @@ Three engines with one small interface (``shape``, ``global_shape``, ``local_sli
 * :class:`SerialEngine` -- one rank, ``numpy.fft`` or ``cupy.fft`` (cuFFT; CuPy caches the
   plans per shape and type): the single-GPU path, and the CPU path where mpi4py-fft is missing.
 
+Plans are made with FFTW_ESTIMATE unless the grid asks for a measuring planner
+(``$PHAGOMPI_PLANNER``): then FFTW's wisdom is imported from the private cache before planning
+and exported after (:func:`wisdom_files`), so that the measurement is paid once per size and
+rank layout and a later plan is the wisdom's (issue 24: at 256^3, 1 rank, MEASURE took 21 %
+off a transform pair; at 128^3 nothing, hence off by default).
+
 Every forward transform is normalised so that ``u_hat[0,0,0]`` is the mean of ``u``; backward
 transforms are not scaled.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy
+
+from phagompi import config
 
 ALIGN = 64   # bytes: at least every SIMD alignment FFTW checks
 DECOMPOSITIONS = ("pencil", "slab")   # by name; two processor counts [p0, p1] also work
@@ -52,7 +62,51 @@ def make_pfft(comm, shape, real_dtype, decomposition, planner, padding, collapse
     nproc = comm.Get_size()
     if nproc > shape[0] or (decomposition == "pencil" and nproc > shape[0] * shape[1]):
         raise ValueError(f"grid.n = {shape}: too few points for {nproc} ranks")
-    return PFFT(comm, shape, **kw)
+    if planner == "FFTW_ESTIMATE":
+        return PFFT(comm, shape, **kw)
+    files = wisdom_files(comm)
+    load_wisdom(files)
+    pfft = PFFT(comm, shape, **kw)
+    save_wisdom(files)
+    return pfft
+
+
+def wisdom_files(comm):
+    """This rank's FFTW wisdom files by precision (F: single, D: double), in the private cache
+    directory ``$PHAGOMPI_CACHE/fftw`` (None where it is not private).  Wisdom depends on the
+    rank count and the rank, so both are in the name."""
+    from phagompi.core.kernels import cachedir  # noqa: PLC0415 (only for a measuring planner)
+
+    d, why = cachedir.private(config.cache_dir() / "fftw")
+    if why or cachedir.refusal(d):
+        return None
+    tag = f"{comm.Get_size()}.{comm.Get_rank()}"
+    return {key: d / f"wisdom.{key}.{tag}" for key in ("F", "D")}
+
+
+def load_wisdom(files):
+    """Import the wisdom of ``files`` that exist (FFTW then plans from it: the same wisdom, the
+    same plan); True where any was imported."""
+    if not files:
+        return False
+    from mpi4py_fft.fftw import fftlib  # noqa: PLC0415
+
+    return any(p.exists() and fftlib[key].import_wisdom(bytearray(str(p), "utf-8")) == 1
+               for key, p in files.items() if key in fftlib)
+
+
+def save_wisdom(files):
+    """Export FFTW's accumulated wisdom into ``files`` (each written whole, then renamed)."""
+    if not files:
+        return
+    from mpi4py_fft.fftw import fftlib  # noqa: PLC0415
+
+    for key, p in files.items():
+        if key in fftlib:
+            tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+            if fftlib[key].export_wisdom(bytearray(str(tmp), "utf-8")) == 1:
+                os.chmod(tmp, 0o600)
+                os.replace(tmp, p)
 
 
 def aligned_like(ref, zero=True):
@@ -63,10 +117,14 @@ def aligned_like(ref, zero=True):
     return raw[shift:shift + nbytes].view(ref.dtype).reshape(ref.shape)
 
 
-def _fits(a, ref):
-    """Can FFTW run the plan made for ``ref`` on ``a`` (new-array execute)?"""
-    return (isinstance(a, numpy.ndarray) and a.shape == ref.shape and a.dtype == ref.dtype
-            and a.flags.c_contiguous and (a.ctypes.data - ref.ctypes.data) % ALIGN == 0)
+def _fits(a, ref, ref_address=None):
+    """Can FFTW run the plan made for ``ref`` on ``a`` (new-array execute)?  ``ref_address``:
+    ``ref.ctypes.data`` where the caller holds it (reading an address costs microseconds)."""
+    if not (isinstance(a, numpy.ndarray) and a.shape == ref.shape and a.dtype == ref.dtype
+            and a.flags.c_contiguous):
+        return False
+    ref_address = ref.ctypes.data if ref_address is None else ref_address
+    return (a.ctypes.data - ref_address) % ALIGN == 0
 
 
 class _PFFTShapes:
@@ -100,6 +158,7 @@ class FFTWEngine(_PFFTShapes):
         self.transfers = list(pfft.transfer)    # the all-to-all between stages
         self.real_ref = self.stages[0].fwd.input_array
         self.spec_ref = self.stages[-1].fwd.output_array
+        self._real_at, self._spec_at = self.real_ref.ctypes.data, self.spec_ref.ctypes.data
         self.scale = 1.0 / float(numpy.prod(pfft.global_shape(False)))
 
     def empty(self, shape, dtype, zero=True):
@@ -112,11 +171,11 @@ class FFTWEngine(_PFFTShapes):
     def forward(self, u, out, overwrite_input=False, mask=None):
         """out = (mask *) FFT(u) / N; ``u`` is destroyed only when ``overwrite_input``."""
         first, last = self.stages[0], self.stages[-1]
-        src = u if overwrite_input and _fits(u, self.real_ref) else None
+        src = u if overwrite_input and _fits(u, self.real_ref, self._real_at) else None
         if src is None:
             numpy.copyto(self.real_ref, u)
             src = self.real_ref
-        direct = _fits(out, self.spec_ref)
+        direct = _fits(out, self.spec_ref, self._spec_at)
         dst = out if direct else self.spec_ref
         if len(self.stages) == 1:
             first.fwd(src, dst, implicit=True)
@@ -137,11 +196,11 @@ class FFTWEngine(_PFFTShapes):
     def backward(self, u_hat, out, overwrite_input=False):
         """out = inverse FFT(u_hat), unscaled; ``u_hat`` is destroyed only when ``overwrite_input``."""
         first, last = self.stages[0], self.stages[-1]
-        src = u_hat if overwrite_input and _fits(u_hat, self.spec_ref) else None
+        src = u_hat if overwrite_input and _fits(u_hat, self.spec_ref, self._spec_at) else None
         if src is None:
             numpy.copyto(self.spec_ref, u_hat)
             src = self.spec_ref
-        direct = _fits(out, self.real_ref)
+        direct = _fits(out, self.real_ref, self._real_at)
         dst = out if direct else self.real_ref
         if len(self.stages) == 1:
             first.bck(src, dst, implicit=True)
