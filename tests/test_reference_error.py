@@ -10,7 +10,7 @@ from phagompi.runs import reference
 
 
 def _aitken_limits(samples):
-    return [reference._extrapolate(samples[:n])[0] if n >= 3 else math.nan
+    return [reference.extrapolate(samples[:n])[0] if n >= 3 else math.nan
             for n in range(1, len(samples) + 1)]
 
 

@@ -65,16 +65,16 @@ from phagompi.runs.afull_cache import CacheError, Partial, cache_refusal, cached
 from phagompi.simulation.callbacks import nonfinite_fields
 from phagompi.simulation.loop import Simulation
 from phagompi.simulation.schedules import Schedule
+from phagompi.runs.reference_series import (MAX_CORRECTION, extrapolate, windows_left,
+                                          diverging, limit_error, same_time)
 
 WINDOW = 5.0           # s between overlap samples
 T_MIN = 20.0           # s: no reference stops earlier
-MAX_CORRECTION = 0.02  # accept once the extrapolated remainder is below 2 % of the value ...
 A_FULL_TOL = 1e-4      # ... and the estimated error of the extrapolated limit below 1e-4 of it
 MIN_RHO_MAX = 0.8     # r_p 11 in r_c 14 (Fig. 1B) has a shell of rho_max 0.87 at dx 0.8 (measured)
 MAX_VOLUME_ERROR = 0.01
 HALVINGS = 5           # a reference that goes non-finite is retried with dt/2, dt/4, ...
 SANITY_HALVINGS = 2    # ... and one that fails a sanity check, at most twice
-SAME_TIME = 0.02       # blow-ups this close (relative, plus a coarse step) are at the same time
 PROGRESS_WALL = 10.0   # s of wall time between the reference's progress lines
 
 
@@ -94,6 +94,14 @@ class SanityFailure(SceneError):
 class BlowUp(SceneError):
     """The reference blows up at the same model time at two step sizes: the model, not the
     step, fails there; ``phagompi`` exits with status 3 (:attr:`exit_status`)."""
+
+    exit_status = 3
+
+
+class Unsteady(SceneError):
+    """The reference has no steady state: its overlap moves away by growing steps (an unstable
+    engulfed state, issue 22 item 1: alpha 8 with an r_p 5 bead); not a step-size problem, so
+    not retried; ``phagompi`` exits with status 3."""
 
     exit_status = 3
 
@@ -146,7 +154,7 @@ def cache_key(ref):
         # ... and the step function on the exact centre (lattice points on its surface)
         "center": [repr(float(c)) for c in p["center"]] if ref["numerics"]["static_init"] == "pixel"
         else None,
-        "version": 6,
+        "version": 7,
     }
     text = json.dumps(parts, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest(), json.loads(text)
@@ -249,52 +257,6 @@ def _run_with_retries(ref, comm, log, main_rhs=None, signals=None):
                      "numerics.reference_dt or refine grid.dx")
 
 
-def same_time(t1, t2, dt1):
-    """Whether blow-ups at model times ``t1`` (step ``dt1``) and ``t2`` (a smaller step) are at
-    the same time: within SAME_TIME of the later one plus one step ``dt1`` (the finite check
-    runs after each step, so each time is known to a step).  Measured: the model's own blow-up
-    (alpha 8, r_p 5, grid [48, 48, 64] at dx 0.8, issue 22 item 1) at t = 23.12 s at dt 0.02
-    and 23.08 s at dt 0.01 (0.17 % apart); a step-size one (the demo's reference) at 3.2 s at
-    dt 0.8 and 2.0 s at dt 0.4 (38 % apart: it takes a few steps, whatever their size).  2 %
-    lies a factor of about 10 from each."""
-    if t1 is None or t2 is None:
-        return False
-    return abs(t1 - t2) <= SAME_TIME * max(t1, t2) + dt1
-
-
-def limit_error(limits):
-    """Estimated error of the last extrapolated limit, from the extrapolated limits of the
-    successive windows: the last change plus the geometric tail of those to come,
-    |d_n| / (1 - q), q = |d_n / d_(n-1)| (at most 0.9); infinite before two changes are known."""
-    finite = [v for v in limits if math.isfinite(v)]
-    if len(finite) < 3:
-        return math.inf
-    d1, d2 = finite[-2] - finite[-3], finite[-1] - finite[-2]
-    if d2 == 0.0:
-        return 0.0
-    q = min(abs(d2 / d1), 0.9) if d1 != 0.0 else 0.9
-    return abs(d2) / (1.0 - q)
-
-
-def _extrapolate(values):
-    """Aitken extrapolation of an exponential approach from the last three samples.
-
-    Returns (limit, limit - last).  With fewer than three samples, or increments that do not
-    shrink geometrically (ratio outside (0, 0.95)), the remainder is infinite (not converged),
-    unless the last increment is already zero.
-    """
-    if len(values) < 3:
-        return values[-1], math.inf
-    d1, d2 = values[-2] - values[-3], values[-1] - values[-2]
-    if d2 == 0.0:
-        return values[-1], 0.0
-    r = d2 / d1 if d1 != 0.0 else math.inf
-    if not 0.0 < r < 0.95:
-        return values[-1], math.inf
-    corr = d2 * r / (1.0 - r)
-    return values[-1] + corr, corr
-
-
 class _Windows:
     """The reference's action every WINDOW: finite check, overlap sample, extrapolation, the
     stop once converged, and a progress line with the ETA (at most one per PROGRESS_WALL s)."""
@@ -302,7 +264,7 @@ class _Windows:
     def __init__(self, grid, body, t_max, log, label, main_rhs):
         self.grid, self.body, self.t_max, self.log, self.label = grid, body, t_max, log, label
         self.main_rhs = main_rhs
-        self.overlaps, self.limits, self.rho = [], [], None
+        self.overlaps, self.limits, self.rho, self.actin = [], [], None, []
         self.value, self.correction, self.error = math.nan, math.inf, math.inf
         self._printed = -math.inf
 
@@ -312,26 +274,40 @@ class _Windows:
             raise NonFinite(f"reference run for A_full went non-finite at t = {t:g} s", t, "rho")
         self.rho = g.backward(sim.problem.state[0])
         self.overlaps.append(g.integral(self.body.Phi * self.rho))
-        self.value, self.correction = _extrapolate(self.overlaps)
+        self._sample_actin(sim)
+        self.value, self.correction = extrapolate(self.overlaps)
         # every window's limit from the overlaps alone, so that a reference resumed from its
         # kept overlaps (Partial) has the same history as an uninterrupted one
         self.limits = [v if math.isfinite(c) else math.nan
-                       for v, c in (_extrapolate(self.overlaps[:k])
+                       for v, c in (extrapolate(self.overlaps[:k])
                                     for k in range(1, len(self.overlaps) + 1))]
         self.error = limit_error(self.limits)
         done = (t >= T_MIN and abs(self.correction) <= MAX_CORRECTION * abs(self.value)
                 and self.error <= A_FULL_TOL * abs(self.value))
         if done:
             sim.stop()
+        elif t >= T_MIN and diverging(self.overlaps):
+            o, a = self.overlaps, self.actin or [math.nan] * 4
+            raise Unsteady(f"reference run for A_full has no steady state: its overlap moves away by "
+                           f"growing steps, {o[-4]:.6g} -> {o[-1]:.6g} over the last three windows "
+                           f"up to t = {t:g} s (actin Int |p| {a[-4]:.4g} -> {a[-1]:.4g}); the engulfed "
+                           "state is unstable at these parameters (lower model.alpha, or "
+                           "numerics.reference = \"none\"); docs/errors.md")
         now = time.perf_counter()
         if not done and (len(self.overlaps) == 1 or now - self._printed >= PROGRESS_WALL):
             self._printed = now
             self.log(self._progress(sim, now - sim.wall_start))
 
+    def _sample_actin(self, sim):
+        """Int |p| of this window (the reference's actin; none without actin)."""
+        state, g = sim.problem.state, self.grid
+        if len(state) >= 4:
+            self.actin.append(g.integral(g.xp.sqrt(sum(g.backward(u) ** 2 for u in state[1:4]))))
+
     def _progress(self, sim, wall):
         t = sim.t
         per_s = wall / t                       # wall seconds per second of model time
-        left = _windows_left(self.overlaps)
+        left = windows_left(self.overlaps)
         if left is None:
             eta = f"at most {per_s * (self.t_max - t):.0f} s (not converging yet)"
         else:
@@ -360,18 +336,6 @@ class _BlowUpCheck:
                             f"({field})", sim.t, field)
 
 
-def _windows_left(values):
-    """Windows until the extrapolated remainder falls below MAX_CORRECTION of the value, for
-    the geometric approach of the last three samples; None where that is not yet seen."""
-    value, corr = _extrapolate(values)
-    if not math.isfinite(corr):
-        return None
-    if abs(corr) <= MAX_CORRECTION * abs(value):
-        return 0
-    r = (values[-1] - values[-2]) / (values[-2] - values[-3])
-    return math.ceil(math.log(MAX_CORRECTION * abs(value) / abs(corr)) / math.log(r))
-
-
 def error_text(entry):
     """``error +- 0.0012 (1.6e-05 relative)``: A_full's estimated extrapolation error."""
     err = entry.get("A_full_error", math.inf)
@@ -393,7 +357,10 @@ def run_reference(ref, comm, log, main_rhs=None, signals=None):
                          f"not fit in the box {list(grid.lengths)} um; enlarge grid.n")
     body = model.bodies[0]
     V0 = grid.integral(tanh_sphere(grid, problem.cell_center, rc, ref["model"]["D_rho"]))
-    rho = tanh_sphere(grid, problem.cell_center, r_out, ref["model"]["D_rho"])
+    # the particle already excluded (issue 22 item 2): the shell starts near V0, not V0 plus
+    # the particle's volume, whose excess mu E made delta = 1/2 + mu E about 850 for r_p 10 at
+    # mu 0.2 (non-finite within 0.1 s at every step tried)
+    rho = tanh_sphere(grid, problem.cell_center, r_out, ref["model"]["D_rho"]) * (1.0 - body.Phi)
     model.V0 = V0
     problem.state[0] = grid.forward(rho)
     dt = ref["numerics"]["reference_dt"]
@@ -413,7 +380,7 @@ def run_reference(ref, comm, log, main_rhs=None, signals=None):
                      on_signal=True)
     try:
         sim.run()
-    except NonFinite:
+    except (NonFinite, Unsteady):
         kept.drop()
         raise
     kept.drop()
