@@ -96,8 +96,10 @@ def test_two_blow_ups_at_the_same_model_time_stop_the_ladder(monkeypatch):
 
 def test_same_time_tolerance():
     """The measured pairs (reference.same_time): the model's blow-up, 23.12 s at dt 0.02 and
-    23.08 s at 0.01; the demo's step-size one, 3.2 s at dt 0.8 and 2.0 s at 0.4."""
+    23.08 s at 0.01 (pixel fields, the former start); the demo's step-size one, 4.0 s at dt 0.8
+    and 2.8 s at 0.4 (3.2 s and 2.0 s with the former start)."""
     assert reference.same_time(23.12, 23.08, 0.02)
+    assert not reference.same_time(4.0, 2.8, 0.8)
     assert not reference.same_time(3.2, 2.0, 0.8)
     assert not reference.same_time(23.12, 22.0, 0.02)       # 5 % apart
     assert reference.same_time(0.8, 0.4, 0.4)              # within a coarse step
