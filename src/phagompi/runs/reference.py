@@ -289,7 +289,7 @@ class _Windows:
         elif t >= T_MIN and diverging(self.overlaps):
             o, a = self.overlaps, self.actin or [math.nan] * 4
             raise Unsteady(f"reference run for A_full has no steady state: its overlap moves away by "
-                           f"growing steps, {o[-4]:.6g} -> {o[-1]:.6g} over the last three windows "
+                           f"growing steps, {o[-4]:.7g} -> {o[-1]:.7g} over the last three windows "
                            f"up to t = {t:g} s (actin Int |p| {a[-4]:.4g} -> {a[-1]:.4g}); the engulfed "
                            "state is unstable at these parameters (lower model.alpha, or "
                            "numerics.reference = \"none\"); docs/errors.md")

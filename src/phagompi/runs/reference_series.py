@@ -59,9 +59,9 @@ def diverging(values):
     """Whether the last three changes of ``values`` (one per window) have one sign and grow in
     size: moving away from a state instead of approaching one (the geometric approach of a
     steady reference has shrinking changes).  Measured, issue 22 item 1: the overlap of the
-    alpha 8, r_p 5 reference turns and rises by growing steps from t = 15 s on (the actin at the
-    bead surface grows by about 0.055/s at dx 0.8 and 0.58, 0.065/s at dx 1.0); those of alpha
-    4 and 6 approach their limits."""
+    alpha 8, r_p 5 reference (dx 0.8) turns at 15 s and rises by growing steps, stopped at
+    t = 30 s (its actin Int |p| 3.85 -> 9.12 from 15 to 30 s; the largest |p| at the bead
+    surface grows by 0.05-0.07/s at dx 1.0, 0.8 and 0.58); those of alpha 4 and 6 settle."""
     if len(values) < 4:
         return False
     d = [b - a for a, b in zip(values[-4:-1], values[-3:])]
