@@ -70,7 +70,8 @@ from phagompi.runs.reference_series import (MAX_CORRECTION, extrapolate, windows
 
 WINDOW = 5.0           # s between overlap samples
 T_MIN = 20.0           # s: no reference stops earlier
-A_FULL_TOL = 1e-4      # ... and the estimated error of the extrapolated limit below 1e-4 of it
+A_FULL_TOL = 1e-4      # accept once the limit's estimated error is below 1e-4 of it (and the
+                       # extrapolated remainder below reference_series.MAX_CORRECTION)
 MIN_RHO_MAX = 0.8     # r_p 11 in r_c 14 (Fig. 1B) has a shell of rho_max 0.87 at dx 0.8 (measured)
 MAX_VOLUME_ERROR = 0.01
 HALVINGS = 5           # a reference that goes non-finite is retried with dt/2, dt/4, ...
@@ -287,7 +288,7 @@ class _Windows:
         if done:
             sim.stop()
         elif t >= T_MIN and diverging(self.overlaps):
-            o, a = self.overlaps, self.actin or [math.nan] * 4
+            o, a = self.overlaps, ([math.nan] * 4 + self.actin)[-4:]   # fewer after a resume
             raise Unsteady(f"reference run for A_full has no steady state: its overlap moves away by "
                            f"growing steps, {o[-4]:.7g} -> {o[-1]:.7g} over the last three windows "
                            f"up to t = {t:g} s (actin Int |p| {a[-4]:.4g} -> {a[-1]:.4g}); the engulfed "
