@@ -1,5 +1,7 @@
 """The A_full reference's step-size retries (run_reference replaced by a script of outcomes)."""
 
+import re
+
 import pytest
 
 from phagompi.runs import reference
@@ -198,7 +200,9 @@ def test_a_reference_whose_actin_keeps_growing_stops_at_once_with_exit_3():
         w = reference._Windows(_StubGrid(), body, 100.0, lambda *a: None, "ref", None)
         stopped = []
         for k, (ov, amp) in enumerate(zip(overlaps, actin)):
-            state = [ov * numpy.ones(4), amp * numpy.ones(4) / 4, numpy.zeros(4), numpy.zeros(4)]
+            state = [ov * numpy.ones(4)]
+            if amp is not None:
+                state += [amp * numpy.ones(4) / 4, numpy.zeros(4), numpy.zeros(4)]
             sim = SimpleNamespace(t=reference.WINDOW * (k + 1), problem=SimpleNamespace(state=state),
                                   wall_start=0.0, rhs_evaluations=1, stop=lambda: stopped.append(k))
             w(sim)
@@ -216,6 +220,10 @@ def test_a_reference_whose_actin_keeps_growing_stops_at_once_with_exit_3():
     text = str(info.value)
     assert info.value.exit_status == 3 and "\n" not in text
     assert "no steady state" in text and "t = 35 s" in text and "actin" in text
+    # fewer actin samples than windows (a resumed reference; here none): the line still comes
+    with pytest.raises(reference.Unsteady, match=re.escape("Int |p| nan -> nan")):
+        windows([228.816, 228.700, 228.6952] + [228.695 + 0.001 * 1.32 ** k for k in range(6)],
+                [None] * 9)
 
 
 def test_an_unsteady_reference_is_not_retried(monkeypatch):
