@@ -220,10 +220,10 @@ def test_a_reference_whose_actin_keeps_growing_stops_at_once_with_exit_3():
     text = str(info.value)
     assert info.value.exit_status == 3 and "\n" not in text
     assert "no steady state" in text and "t = 35 s" in text and "actin" in text
-    # fewer actin samples than windows (a resumed reference; here none): the line still comes
-    with pytest.raises(reference.Unsteady, match=re.escape("Int |p| nan -> nan")):
+    # fewer actin samples than windows (a resumed reference keeps its overlaps only): the line
+    with pytest.raises(reference.Unsteady, match=re.escape("Int |p| nan -> 2")):
         windows([228.816, 228.700, 228.6952] + [228.695 + 0.001 * 1.32 ** k for k in range(6)],
-                [None] * 9)
+                [None] * 5 + [1.0, 2.0, 3.0, 4.0])
 
 
 def test_an_unsteady_reference_is_not_retried(monkeypatch):
