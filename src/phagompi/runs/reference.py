@@ -289,11 +289,12 @@ class _Windows:
             sim.stop()
         elif t >= T_MIN and diverging(self.overlaps):
             o, a = self.overlaps, ([math.nan] * 4 + self.actin)[-4:]   # fewer after a resume
-            raise Unsteady(f"reference run for A_full has no steady state: its overlap moves away by "
-                           f"growing steps, {o[-4]:.7g} -> {o[-1]:.7g} over the last three windows "
-                           f"up to t = {t:g} s (actin Int |p| {a[-4]:.4g} -> {a[-1]:.4g}); the engulfed "
-                           "state is unstable at these parameters (lower model.alpha, or "
-                           "numerics.reference = \"none\"); docs/errors.md")
+            raise Unsteady(f"reference run for A_full has no steady state near the centred engulfed "
+                           f"one: its overlap moves away by growing steps, {o[-4]:.7g} -> "
+                           f"{o[-1]:.7g} over the last three windows up to t = {t:g} s (actin Int "
+                           f"|p| {a[-4]:.4g} -> {a[-1]:.4g}); that state is unstable at these "
+                           "parameters (lower model.alpha, or numerics.reference = \"none\"); "
+                           "docs/errors.md")
         now = time.perf_counter()
         if not done and (len(self.overlaps) == 1 or now - self._printed >= PROGRESS_WALL):
             self._printed = now
