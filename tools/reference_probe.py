@@ -1,8 +1,9 @@
 """What a scene's A_full reference does, second by second: one line per PROBE s of model time
 (default 1) with rho's range and where (r: distance from the bead centre, Phi there), the
 largest |p| and where, the largest |p| within 3-7 um of the bead centre (the actin at the bead
-surface), the overlap, the volume and Int p; the fields of the last three lines are saved to
-OUT where the run leaves rho in [-0.5, 1.5] or goes non-finite (issue 22 items 1, 2):
+surface), the overlap, the volume, Int p and the cell's centroid less the bead centre; the
+fields of the last three lines are saved to OUT at the end or where the run leaves rho in
+[-0.5, 1.5] or goes non-finite (issue 22 items 1, 2):
 
     PROBE=1 .venv/bin/python tools/reference_probe.py OUT.npz DT T_END SCENE [KEY=VALUE ...]
     PROBE=1 .venv/bin/python tools/reference_probe.py a8.npz 0.02 25 sphere particles.0.radius=5 \\
@@ -46,7 +47,7 @@ class Probe:
     def __init__(self, problem, out):
         g = self.g = problem.grid
         self.Phi, self.out, self.ring = np.asarray(problem.model.bodies[0].Phi), out, []
-        X, Y, Z = [np.asarray(a) for a in g.offsets(problem.cell_center)]
+        X, Y, Z = self.XYZ = [np.asarray(a) for a in g.offsets(problem.cell_center)]
         self.R = np.sqrt(X ** 2 + Y ** 2 + Z ** 2) + 0 * self.Phi
 
     def where(self, a, pick):
@@ -60,12 +61,16 @@ class Probe:
         pm = np.sqrt(sum(q ** 2 for q in f[1:])) if len(f) > 1 else 0 * rho
         self.ring = (self.ring + [(sim.t, f)])[-3:]
         pint = [g.integral(q) for q in f[1:]] or [0.0] * 3
+        vol = g.integral(rho)
+        shift = [g.integral(rho * c) / vol for c in self.XYZ]      # cell centroid - bead centre
         print(f"t {sim.t:7.2f} rho [{rho.min():.4f} {self.where(rho, np.argmin)}, {rho.max():.4f} "
               f"{self.where(rho, np.argmax)}] |p|max {pm.max():.4f} {self.where(pm, np.argmax)} "
               f"shell|p| {pm[(R > 3) & (R < 7)].max():.4e} ov {g.integral(self.Phi * rho):.3f} "
-              f"vol {g.integral(rho):.1f} Int p [{pint[0]:+.2f} {pint[1]:+.2f} {pint[2]:+.2f}]",
+              f"vol {vol:.1f} Int p [{pint[0]:+.2f} {pint[1]:+.2f} {pint[2]:+.2f}] centroid "
+              f"[{shift[0]:+.3f} {shift[1]:+.3f} {shift[2]:+.3f}]",
               flush=True)
-        if not all(np.isfinite(a).all() for a in f) or rho.max() > 1.5 or rho.min() < -0.5:
+        bad = not all(np.isfinite(a).all() for a in f) or rho.max() > 1.5 or rho.min() < -0.5
+        if bad or sim.t >= sim.t_end - 1e-9:
             np.savez_compressed(self.out, t=[r[0] for r in self.ring], Phi=self.Phi,
                                 **{f"f{k}_{i}": a for k, r in enumerate(self.ring)
                                    for i, a in enumerate(r[1])})
