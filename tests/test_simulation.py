@@ -183,3 +183,22 @@ def test_rejected_steps_go_to_the_record_only(tmp_path, capsys):
     pr, lin = toy(cubic=True)
     Simulation(pr, make_integrator("adaptive", pr.grid, lin, 1.0, tol=1e-4), 1.0, log=seen.append).run()
     assert not any("rejected" in line for line in seen)
+
+
+def test_rho_leaving_its_range_between_rows_stops_the_run():
+    """Issue 22: rho blew up locally while the adaptive step collapsed, and no observables row
+    (the range check before) came; rho's range is now checked every RANGE_EVERY steps too.
+    Here u' = u^2 from max 0.8 passes 1.5 at t = 0.58 s and is non-finite after 1.25 s; no row
+    before t = 100 s."""
+    from phagompi.simulation.callbacks import RANGE_EVERY, add_standard_callbacks
+    from phagompi.simulation.loop import Unstable
+
+    pr, lin = toy()
+    g = pr.grid
+    pr.model.nonlinear = lambda state, t: [g.forward(g.backward(state[0]) ** 2)]
+    pr.model.names, pr.pending = ["rho"], []
+    sim = Simulation(pr, make_integrator("etdrk2", g, lin, 0.01), 10.0)
+    add_standard_callbacks(sim, 100.0)
+    with pytest.raises(Unstable, match=r"rho left \[-0.5, 1.5\]"):
+        sim.run()
+    assert sim.step == 2 * RANGE_EVERY and math.isclose(sim.t, 1.0)

@@ -138,15 +138,35 @@ class FiniteCheck:
             raise sim.unstable(self.names[(bad & -bad).bit_length() - 1], "non-finite values")
 
 
+#: steps between rho's range checks (one inverse transform each), besides those of the rows
+RANGE_EVERY = 50
+
+
+class RangeCheck:
+    """Action: rho's range (:func:`rho_out_of_range`) after a step, between the observables
+    rows: an adaptive step that collapses while rho blows up locally reaches no row (measured,
+    issue 22: alpha 8, r_p 5 without a reference, the step fell from 0.1 s to 4e-5 s at t = 170
+    s, 4485 steps in 0.17 s, rho near 2e16 at the bead surface, still finite)."""
+
+    def __call__(self, sim):
+        g = sim.grid
+        rho = g.backward(sim.problem.state[0])
+        bad = rho_out_of_range({"rho_min": g.min(rho), "rho_max": g.max(rho)})
+        if bad is not None:
+            raise sim.unstable(*bad)
+
+
 def add_standard_callbacks(sim, output_every, observables=None, writers=(), rows_kept=0):
     """Attach the callbacks of every run of the model to ``sim``; returns the observables
     output (None without ``observables``).
 
-    In order: the finite check after every step; one observables row every ``output_every``
+    In order: the finite check after every step; rho's range every RANGE_EVERY steps; one
+    observables row every ``output_every``
     (``time.output_every``), at t = 0 of a fresh run and after the last step, stopping on a rho
     outside its range; and, before the steps, the particles presented at their appear times."""
     problem = sim.problem
     sim.add_callback(Schedule.steps(1), FiniteCheck(problem.model.names), name="finite check")
+    sim.add_callback(Schedule.steps(RANGE_EVERY), RangeCheck(), name="range check")
     output = None
     if observables is not None:
         output = ObservablesOutput(observables, writers, [rho_out_of_range], rows_kept)
