@@ -1,7 +1,5 @@
 """The A_full reference's step-size retries (run_reference replaced by a script of outcomes)."""
 
-import re
-
 import pytest
 
 from phagompi.runs import reference
@@ -161,77 +159,6 @@ def test_the_blow_up_time_is_known_to_the_step():
         reference.run_reference(ref, MPI.COMM_SELF, lambda *a: None)
     assert info.value.t < reference.WINDOW and info.value.t == pytest.approx(4.0)
     assert info.value.field == "rho"
-
-
-def test_diverging_tells_a_state_moving_away_from_a_steady_approach():
-    """Issue 22 item 1: an overlap that turns and moves away by growing steps (the alpha 8, r_p 5
-    reference) against the geometric approach of a steady one, from above or below."""
-    assert reference.diverging([228.695 + 0.001 * 1.32 ** k for k in range(6)])
-    assert reference.diverging([228.695 - 0.001 * 1.32 ** k for k in range(6)])
-    assert not reference.diverging([11.70 + 0.2 * 0.3 ** k for k in range(6)])     # approach
-    assert not reference.diverging([11.70 - 0.2 * 0.3 ** k for k in range(6)])
-    assert not reference.diverging([1.0, 1.1, 1.3])                  # three changes are needed
-    assert not reference.diverging([1.0, 1.1, 1.3, 1.2])             # not one sign
-    assert not reference.diverging([1.0, 1.1, 1.3, 1.4])             # steps not growing
-
-
-class _StubGrid:
-    import numpy as xp
-
-    def all_finite(self, a):
-        return bool(self.xp.isfinite(a).all())
-
-    def backward(self, a):
-        return a
-
-    def integral(self, a):
-        return float(self.xp.sum(a))
-
-
-def test_a_reference_whose_actin_keeps_growing_stops_at_once_with_exit_3():
-    """The window action samples Int |p| and raises Unsteady (exit status 3) from t = T_MIN on
-    where the overlap is not steady and the actin grows window after window; an actin that
-    settles lets the reference go on (a reference whose overlap is steady stops as before)."""
-    import numpy
-    from types import SimpleNamespace
-
-    def windows(overlaps, actin):
-        body = SimpleNamespace(Phi=numpy.ones(4) / 4)
-        w = reference._Windows(_StubGrid(), body, 100.0, lambda *a: None, "ref", None)
-        stopped = []
-        for k, (ov, amp) in enumerate(zip(overlaps, actin)):
-            state = [ov * numpy.ones(4)]
-            if amp is not None:
-                state += [amp * numpy.ones(4) / 4, numpy.zeros(4), numpy.zeros(4)]
-            sim = SimpleNamespace(t=reference.WINDOW * (k + 1), problem=SimpleNamespace(state=state),
-                                  wall_start=0.0, rhs_evaluations=1, stop=lambda: stopped.append(k))
-            w(sim)
-            if stopped:
-                break
-        return w, stopped
-
-    # the measured small reference (r_p 1.5, alpha 4): its actin grows, its overlap settles
-    w, stopped = windows([11.8952, 11.7587, 11.7195, 11.7073, 11.7032, 11.7018, 11.7013],
-                         [0.1485, 0.2320, 0.3558, 0.5247, 0.7081, 0.85, 0.95])
-    assert stopped == [4] and w.actin[:4] == pytest.approx([0.1485, 0.2320, 0.3558, 0.5247])
-    with pytest.raises(reference.Unsteady) as info:
-        windows([228.816, 228.700, 228.6952] + [228.695 + 0.001 * 1.32 ** k for k in range(6)],
-                [2.0 * 1.3 ** k for k in range(9)])
-    text = str(info.value)
-    assert info.value.exit_status == 3 and "\n" not in text
-    assert "no steady state" in text and "t = 35 s" in text and "actin" in text
-    # fewer actin samples than windows (a resumed reference keeps its overlaps only): the line
-    with pytest.raises(reference.Unsteady, match=re.escape("Int |p| nan -> 2")):
-        windows([228.816, 228.700, 228.6952] + [228.695 + 0.001 * 1.32 ** k for k in range(6)],
-                [None] * 5 + [1.0, 2.0, 3.0, 4.0])
-
-
-def test_an_unsteady_reference_is_not_retried(monkeypatch):
-    """No steady state is the model's, not the step's: no halving."""
-    seen = _scripted(monkeypatch, [reference.Unsteady("no steady state"), 84.0, 84.0])
-    with pytest.raises(reference.Unsteady):
-        reference._run_with_retries(_ref(), None, lambda *a: None)
-    assert seen == [0.4]
 
 
 def test_the_reference_starts_near_v0(monkeypatch, tmp_path):

@@ -66,7 +66,7 @@ from phagompi.simulation.callbacks import nonfinite_fields
 from phagompi.simulation.loop import Simulation
 from phagompi.simulation.schedules import Schedule
 from phagompi.runs.reference_series import (MAX_CORRECTION, extrapolate, windows_left,
-                                          diverging, limit_error, same_time)
+                                          limit_error, same_time)
 
 WINDOW = 5.0           # s between overlap samples
 T_MIN = 20.0           # s: no reference stops earlier
@@ -95,14 +95,6 @@ class SanityFailure(SceneError):
 class BlowUp(SceneError):
     """The reference blows up at the same model time at two step sizes: the model, not the
     step, fails there; ``phagompi`` exits with status 3 (:attr:`exit_status`)."""
-
-    exit_status = 3
-
-
-class Unsteady(SceneError):
-    """The reference has no steady state: its overlap moves away by growing steps (an unstable
-    engulfed state, issue 22 item 1: alpha 8 with an r_p 5 bead); not a step-size problem, so
-    not retried; ``phagompi`` exits with status 3."""
 
     exit_status = 3
 
@@ -265,7 +257,7 @@ class _Windows:
     def __init__(self, grid, body, t_max, log, label, main_rhs):
         self.grid, self.body, self.t_max, self.log, self.label = grid, body, t_max, log, label
         self.main_rhs = main_rhs
-        self.overlaps, self.limits, self.rho, self.actin = [], [], None, []
+        self.overlaps, self.limits, self.rho = [], [], None
         self.value, self.correction, self.error = math.nan, math.inf, math.inf
         self._printed = -math.inf
 
@@ -275,7 +267,6 @@ class _Windows:
             raise NonFinite(f"reference run for A_full went non-finite at t = {t:g} s", t, "rho")
         self.rho = g.backward(sim.problem.state[0])
         self.overlaps.append(g.integral(self.body.Phi * self.rho))
-        self._sample_actin(sim)
         self.value, self.correction = extrapolate(self.overlaps)
         # every window's limit from the overlaps alone, so that a reference resumed from its
         # kept overlaps (Partial) has the same history as an uninterrupted one
@@ -287,24 +278,10 @@ class _Windows:
                 and self.error <= A_FULL_TOL * abs(self.value))
         if done:
             sim.stop()
-        elif t >= T_MIN and diverging(self.overlaps):
-            o, a = self.overlaps, ([math.nan] * 4 + self.actin)[-4:]   # fewer after a resume
-            raise Unsteady(f"reference run for A_full has no steady state near the centred engulfed "
-                           f"one: its overlap moves away by growing steps, {o[-4]:.7g} -> "
-                           f"{o[-1]:.7g} over the last three windows up to t = {t:g} s (actin Int "
-                           f"|p| {a[-4]:.4g} -> {a[-1]:.4g}); that state is unstable at these "
-                           "parameters (lower model.alpha, or numerics.reference = \"none\"); "
-                           "docs/errors.md")
         now = time.perf_counter()
         if not done and (len(self.overlaps) == 1 or now - self._printed >= PROGRESS_WALL):
             self._printed = now
             self.log(self._progress(sim, now - sim.wall_start))
-
-    def _sample_actin(self, sim):
-        """Int |p| of this window (the reference's actin; none without actin)."""
-        state, g = sim.problem.state, self.grid
-        if len(state) >= 4:
-            self.actin.append(g.integral(g.xp.sqrt(sum(g.backward(u) ** 2 for u in state[1:4]))))
 
     def _progress(self, sim, wall):
         t = sim.t
@@ -382,7 +359,7 @@ def run_reference(ref, comm, log, main_rhs=None, signals=None):
                      on_signal=True)
     try:
         sim.run()
-    except (NonFinite, Unsteady):
+    except NonFinite:
         kept.drop()
         raise
     kept.drop()

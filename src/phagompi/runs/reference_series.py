@@ -1,6 +1,6 @@
 """The A_full reference's time series, window by window: the extrapolated limit of the overlap
-(Aitken) and its estimated error, the windows still to run, the same model time of two blow-ups
-(the ladder's stop), and an overlap that moves away by growing steps (no steady state)."""
+(Aitken) and its estimated error, the windows still to run, and the same model time of two
+blow-ups (the ladder's stop)."""
 
 import math
 
@@ -53,20 +53,6 @@ def extrapolate(values):
         return values[-1], math.inf
     corr = d2 * r / (1.0 - r)
     return values[-1] + corr, corr
-
-
-def diverging(values):
-    """Whether the last three changes of ``values`` (one per window) have one sign and grow in
-    size: moving away from a state instead of approaching one (the geometric approach of a
-    steady reference has shrinking changes).  Measured, issue 22 item 1: the overlap of the
-    alpha 8, r_p 5 reference (dx 0.8) turns at 15 s and rises by growing steps, stopped at
-    t = 30 s (its actin Int |p| 3.85 -> 9.12 from 15 to 30 s; the largest |p| at the bead
-    surface grows by 0.05-0.07/s at dx 1.0, 0.8 and 0.58); those of alpha 4 and 6 settle."""
-    if len(values) < 4:
-        return False
-    d = [b - a for a, b in zip(values[-4:-1], values[-3:])]
-    one_sign = all(x > 0 for x in d) or all(x < 0 for x in d)
-    return one_sign and abs(d[0]) < abs(d[1]) < abs(d[2])
 
 
 def windows_left(values):
