@@ -96,8 +96,10 @@ def test_two_blow_ups_at_the_same_model_time_stop_the_ladder(monkeypatch):
 
 def test_same_time_tolerance():
     """The measured pairs (reference.same_time): the model's blow-up, 23.12 s at dt 0.02 and
-    23.08 s at 0.01; the demo's step-size one, 3.2 s at dt 0.8 and 2.0 s at 0.4."""
+    23.08 s at 0.01 (pixel fields, the former start); the demo's step-size one, 4.0 s at dt 0.8
+    and 2.8 s at 0.4 (3.2 s and 2.0 s with the former start)."""
     assert reference.same_time(23.12, 23.08, 0.02)
+    assert not reference.same_time(4.0, 2.8, 0.8)
     assert not reference.same_time(3.2, 2.0, 0.8)
     assert not reference.same_time(23.12, 22.0, 0.02)       # 5 % apart
     assert reference.same_time(0.8, 0.4, 0.4)              # within a coarse step
@@ -145,7 +147,8 @@ def test_the_reference_says_what_it_computes_and_prints_progress_with_an_eta(mon
 
 def test_the_blow_up_time_is_known_to_the_step():
     """The finite check runs after every step, not once per window: the demo's reference at
-    dt 0.8 blows up at t = 3.2 s (measured), inside its first 5 s window."""
+    dt 0.8 blows up at t = 4.0 s (measured; 3.2 s before the reference started at V0), inside
+    its first 5 s window."""
     from mpi4py import MPI
 
     from phagompi.setup.scene import load_scene
@@ -154,5 +157,25 @@ def test_the_blow_up_time_is_known_to_the_step():
     ref["numerics"]["reference_dt"] = 0.8
     with pytest.raises(reference.NonFinite) as info:
         reference.run_reference(ref, MPI.COMM_SELF, lambda *a: None)
-    assert info.value.t < reference.WINDOW and info.value.t == pytest.approx(3.2)
+    assert info.value.t < reference.WINDOW and info.value.t == pytest.approx(4.0)
     assert info.value.field == "rho"
+
+
+def test_the_reference_starts_near_v0(monkeypatch, tmp_path):
+    """Issue 22 item 2: started as the shell with the particle still inside it, the reference
+    began one particle volume above V0, and mu times that excess (delta = 1/2 + mu E, about 850
+    for r_p 10 at mu 0.2) blew it up within 0.1 s at every step; started with the particle
+    excluded it runs.  Here r_p 3.5 in r_c 7 at mu 5 (measured: non-finite at t = 0.1 s
+    before, finite to its end now; the end is too early to be steady)."""
+    from mpi4py import MPI
+
+    from phagompi.setup.scene import load_scene
+
+    monkeypatch.setattr(reference, "cache_dir", lambda: tmp_path)
+    monkeypatch.setattr(reference, "WINDOW", 0.25)
+    monkeypatch.setattr(reference, "T_MIN", 0.25)
+    scene = load_scene("demo", ["grid.n=32", "grid.dx=0.8", "cell.radius=7", "particles.0.radius=3.5",
+                                "cell.center=[12.8,12.8,12.8]", "model.mu=5",
+                                "numerics.reference_t_max=0.5"])
+    with pytest.raises(reference.SanityFailure, match="no steady state"):
+        reference.run_reference(reference.reference_scene(scene, 0), MPI.COMM_SELF, lambda *a: None)
