@@ -34,11 +34,14 @@ OPEN_MPI_NOTICES = ("exited with non-zero status", "returned\na non-zero exit co
 
 def stop_status(signum, ranks):
     """``(exit status, seconds)``: what the launcher returns after phagompi stopped on
-    ``signum`` with status 4, and how long after the signal at most (10 s for phagompi; Open
-    MPI's mpirun, on SIGTERM or SIGINT, returns 1 after two of its SIGKILL timeouts)."""
-    if ranks > 1 and OPEN_MPI and signum in (signal.SIGTERM, signal.SIGINT):
-        return 1, 10.0 + 2 * float(SIGKILL_TIMEOUT_S)
-    return 4, 10.0
+    ``signum`` with status 4, and how long after the signal at most: 10 s for phagompi, plus,
+    under Open MPI, twice its SIGKILL timeout, which its mpirun waits out whenever a rank exits
+    with a non-zero status or calls MPI_Abort (measured: 2.7 s with the timeout 2 s, 18.7 s
+    with 10 s, however soon the ranks exit); on SIGTERM or SIGINT it returns 1, not 4."""
+    if ranks == 1 or not OPEN_MPI:
+        return 4, 10.0
+    linger = 2 * float(mpirun_env()["OMPI_MCA_odls_base_sigkill_timeout"])
+    return (1 if signum in (signal.SIGTERM, signal.SIGINT) else 4), 10.0 + linger
 
 
 def mpirun(n, *args):
