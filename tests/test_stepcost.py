@@ -187,6 +187,11 @@ def test_the_relaxed_static_fields_are_cached_with_their_bits(tmp_path, monkeypa
     assert relaxed == []                                     # served from the cache
     for a, b in zip(first.model.bodies, second.model.bodies):
         assert np.array_equal(a.Phi, b.Phi) and a.Phi is not b.Phi
+        # in an array laid out as the grid's own: numpy.load's is not aligned for FFTW and the
+        # compiled loops (a run with the cached fields stepped 8 % slower before this)
+        ref = second.grid.empty()
+        assert b.Phi.flags.c_contiguous and b.Phi.shape == ref.shape
+        assert (b.Phi.ctypes.data - ref.ctypes.data) % 64 == 0      # FFTW's new-array rule
     other = build_module.build(_small_demo("model.static_relax_time=0.2"))   # another key
     assert relaxed == [1]
     assert not np.array_equal(other.model.bodies[0].Phi, first.model.bodies[0].Phi)

@@ -118,7 +118,12 @@ def load(grid, parts):
 
     a, why = _read(grid, parts)
     if grid.comm.allreduce(a is not None, op=MPI.LAND):
-        return grid.backend.from_host(a)
+        # into one of the grid's own (aligned) arrays: numpy.load's array is not aligned for
+        # FFTW and the compiled loops, which made every later step slower (measured: the demo's
+        # run loop 8 % slower with the fields from the cache than with them computed)
+        field = grid.empty()
+        field[...] = grid.backend.from_host(a)
+        return field
     if why:
         _log.warning("static field cache: a part is %s: not used, the field is computed again",
                      why)
