@@ -41,8 +41,9 @@ element-wise update texts (``STAGE``, ``CORRECT``, ...), evaluated by ``grid.bac
 needs; :meth:`Integrator.set_dt` caches them for the last few step sizes.  The adaptive
 scheme, whose dt changes every step, makes them on the distinct values of k^2 only and
 spreads them with one gather each (:meth:`Integrator.k2_table`): the same bits as on the
-whole grid, without the transcendental functions per mode that made its step 1.47x a fixed
-one per right-hand side (issue 24).  ``arrays``: the
+whole grid, without the transcendental functions per mode (14.6 ms against 111 ms per new dt
+at 64^3; in the demo's run loop the adaptive step still costs 1.56x a fixed one per right-hand
+side, as before: docs/benchmarks.md, Step cost).  ``arrays``: the
 spectral arrays a step holds at its peak per state component (state, stages, right-hand
 sides) and the real spectral-shaped factors per linear coefficient (what the memory estimate
 counts).

@@ -82,11 +82,8 @@ def store(path, key, entry, log):
     try:
         data = _load_cache(path)
         data[key] = dict(entry, checksum=checksum(entry))
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(data, indent=1, sort_keys=True))
-        os.replace(tmp, path)
+        text = json.dumps(data, indent=1, sort_keys=True)
+        cachedir.write_private(path, lambda f: f.write(text))
     except OSError as exc:
         log(f"warning: could not write the A_full cache {path}: {exc}")
 

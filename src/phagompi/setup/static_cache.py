@@ -17,6 +17,7 @@ At most :data:`KEEP` entries are kept, the least recently used removed first.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -36,6 +37,7 @@ _SOURCES = ("physics/static_fields.py", "physics/geometry.py", "physics/terms.py
             "core/grid.py", "core/fft.py", "core/operators.py", "setup/build.py")
 
 
+@functools.cache
 def _code():
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
@@ -144,14 +146,9 @@ def _store(grid, parts, field):
     if cachedir.private(d)[1] or cachedir.refusal(d):
         return
     host = numpy.ascontiguousarray(grid.backend.to_host(field))
-    tmp = d / f".{npy.name}.{os.getpid()}.tmp"
-    with open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "wb") as f:
-        numpy.save(f, host, allow_pickle=False)
-    os.replace(tmp, npy)
-    tmp = d / f".{meta.name}.{os.getpid()}.tmp"
-    with open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
-        json.dump({"parameters": parts, "sha256": _digest(host)}, f)
-    os.replace(tmp, meta)
+    cachedir.write_private(npy, lambda f: numpy.save(f, host, allow_pickle=False), binary=True)
+    cachedir.write_private(meta, lambda f: json.dump({"parameters": parts,
+                                                      "sha256": _digest(host)}, f))
     if grid.rank == 0:
         _trim(d)
 

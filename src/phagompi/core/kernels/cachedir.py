@@ -56,6 +56,18 @@ def _not_private(path, st):
     return None
 
 
+def write_private(path, write, binary=False):
+    """Replace ``path`` atomically by what ``write(f)`` writes to an open file: a temporary
+    file beside it, created 0600, then renamed over it (a reader sees the old file or the new
+    one, never a part)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "wb" if binary else "w") as f:
+        write(f)
+    os.replace(tmp, path)
+
+
 def private(path):
     """``path`` created 0700 where missing (parents too); (path, refusal or None)."""
     path = Path(path)
