@@ -2,8 +2,9 @@
 SIGTERM or SIGUSR1 within 10 s with one line and exit status 4, like a stopped run, instead of
 being killed by the signal (exit 15 and MPICH's "BAD TERMINATION" banner before the fix).  The
 signal is sent once every rank has installed its handler (read from /proc: SigCgt).  A signal
-during the reduced solve or the 3D build is acted on when that piece ends (not polled inside:
-the test signals reduced-vs-3d once its 3D run steps)."""
+during the reduced solve or reduced-vs-3d's 3D build is acted on when that piece ends (not
+polled inside: the test signals reduced-vs-3d once its 3D run steps); the static fields'
+relaxation of ``run`` and ``bench step`` polls after each of its steps (last test)."""
 
 import signal
 import subprocess
@@ -76,3 +77,36 @@ def test_a_stateless_command_stops_on_a_signal_with_one_line(tmp_path, ranks, ar
     assert "nothing written" in output and "Traceback" not in output
     assert "BAD TERMINATION" not in output
     assert not (tmp_path / "rv").exists()
+
+
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_a_signal_during_the_static_relaxation_stops_the_run_at_once(tmp_path, ranks):
+    """The static fields' relaxation (minutes at 256^3, cold cache) polls the flag after each
+    of its steps: before, a run signalled there was killed by the signal (exit -15 at 1 rank,
+    MPICH's banner at 2), as the run's flag was installed only after the set-up.  Here the
+    relaxation is made to take hours (1e6 steps) and the signal comes a second into it."""
+    cmd = [sys.executable, "-m", "phagompi.commands.cli", "run", "demo", "--out", "r",
+           "--set", "numerics.reference=none", "--set", "model.static_relax_time=1000",
+           "--set", "model.static_dt=0.001"]
+    env = dict(mpirun_env(), PHAGOMPI_CACHE=str(tmp_path / "cache"))
+    proc = subprocess.Popen(mpirun(ranks, *cmd) if ranks > 1 else cmd, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env, cwd=tmp_path)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if len([p for p in _pythons(proc.pid) if _catches(p, signal.SIGTERM)]) == ranks:
+            break
+        time.sleep(0.2)
+    time.sleep(1.0)
+    sent = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    output, _ = proc.communicate(timeout=60)
+    status, within = stop_status(signal.SIGTERM, ranks)
+    assert time.perf_counter() - sent < within, output
+    assert proc.returncode == status, output
+    assert "stopped by SIGTERM while relaxing the static fields" in output, output
+    assert "Traceback" not in output and "BAD TERMINATION" not in output
+    run = tmp_path / "r"
+    assert (run / "run.status").read_text() == "interrupted\n"
+    # nothing that would make the same command refuse the directory, no half-relaxed field kept
+    assert not (run / "observables.csv").exists() and not (run / "scene.toml").exists()
+    assert not list((tmp_path / "cache").glob("static/*"))

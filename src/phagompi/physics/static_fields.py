@@ -37,18 +37,20 @@ def interface_width(D):
     return math.sqrt(8.0 * D)
 
 
-def relax_indicator(grid, ops, indicator, D, t_relax, dt):
+def relax_indicator(grid, ops, indicator, D, t_relax, dt, poll=None):
     """Relax a 0/1 indicator (physical layout) as in appendix A; returns the smooth field.
 
     The reaction is the cell's double well (:func:`phagompi.physics.terms.double_well`), with
-    the delta that holds the volume exactly (module docstring)."""
+    the delta that holds the volume exactly (module docstring).  ``poll`` (a collective callable
+    or None) is called after every relaxation step; it may raise to stop the relaxation (a
+    signal: minutes of steps at 256^3)."""
     xp = grid.xp
     phi = xp.asarray(indicator, dtype=grid.real_dtype)
     phi_hat = grid.forward(phi)
     steps = int(round(t_relax / dt)) if t_relax > 0 else 0
     if steps == 0:
         return phi
-    return _relax(grid, ops, phi, phi_hat, D, t_relax, steps)
+    return _relax(grid, ops, phi, phi_hat, D, t_relax, steps, poll)
 
 
 def prediffusion_time(grid, D, t_relax):
@@ -59,11 +61,11 @@ def prediffusion_time(grid, D, t_relax):
     return min(t_relax, math.log(1.0 / SMOOTH_EPS) * dx * dx / (math.pi ** 2 * D))
 
 
-def smooth_field(grid, ops, shape, D, t_relax, dt, shift=None):
+def smooth_field(grid, ops, shape, D, t_relax, dt, shift=None, poll=None):
     """The ``smooth`` static field of ``shape`` (module docstring): its continuum indicator's
     Fourier coefficients on the grid's modes, diffused exactly for tau_0, then relaxed for
-    t_relax - tau_0 like :func:`relax_indicator`.  ``shift``: whole grid points by which the
-    body is moved from ``shape.center`` (the A_full reference)."""
+    t_relax - tau_0 like :func:`relax_indicator` (``poll`` as there).  ``shift``: whole grid
+    points by which the body is moved from ``shape.center`` (the A_full reference)."""
     k = [grid.backend.to_host(kk).astype(numpy.float64) for kk in grid.k]
     center = numpy.asarray(shape.center, dtype=float)
     if shift is not None:
@@ -87,11 +89,12 @@ def smooth_field(grid, ops, shape, D, t_relax, dt, shift=None):
     steps = int(round(left / dt)) if left > 0 else 0
     if steps == 0:
         return grid.backward(phi_hat, phi)
-    return _relax(grid, ops, phi, phi_hat, D, left, steps)
+    return _relax(grid, ops, phi, phi_hat, D, left, steps, poll)
 
 
-def _relax(grid, ops, phi, phi_hat, D, t_relax, steps):
-    """``steps`` steps of the volume-exact relaxation over ``t_relax``; ``phi`` is scratch."""
+def _relax(grid, ops, phi, phi_hat, D, t_relax, steps, poll=None):
+    """``steps`` steps of the volume-exact relaxation over ``t_relax``; ``phi`` is scratch;
+    ``poll()`` after each step where given."""
     h = t_relax / steps
     prop = ops.diffusion_propagator(D, h)
     for _ in range(steps):
@@ -101,6 +104,8 @@ def _relax(grid, ops, phi, phi_hat, D, t_relax, steps):
         delta = grid.sum(w * phi) / denom if denom > 0 else 0.5
         reaction = double_well(phi, delta)
         phi_hat = prop * (phi_hat + h * grid.forward(reaction))
+        if poll is not None:
+            poll()
     return grid.backward(phi_hat, phi)
 
 

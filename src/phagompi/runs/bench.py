@@ -187,7 +187,8 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
             g = scene["grid"]
             grid = Grid(g["n"], g["dx"], comm=comm, dtype=dtype, decomposition=decomposition,
                         threads=threads)
-            problem = build(scene, comm=comm, grid=grid)
+            problem = build(scene, comm=comm, grid=grid, poll=None if signals is None else
+                            lambda: stop_if_signalled(signals, comm))
             model = problem.model
             t = scene["time"]
             integ = make_integrator(scheme, grid, model.linear_coefficients(), 1e-3, tol=t["tol"],

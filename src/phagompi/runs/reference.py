@@ -65,6 +65,7 @@ from phagompi.runs.afull_cache import CacheError, Partial, cache_refusal, cached
 from phagompi.simulation.callbacks import nonfinite_fields
 from phagompi.simulation.loop import Simulation
 from phagompi.simulation.schedules import Schedule
+from phagompi.simulation.signals import stop_if_signalled
 from phagompi.runs.reference_series import (MAX_CORRECTION, extrapolate, windows_left,
                                           limit_error, same_time)
 
@@ -323,8 +324,10 @@ def error_text(entry):
 
 def run_reference(ref, comm, log, main_rhs=None, signals=None):
     """One reference run at ``numerics.reference_dt``; ``main_rhs``: the right-hand sides of
-    the run it serves (for the ETA of both), or None; ``signals``: as for :func:`a_full`."""
-    problem = build(ref, comm=comm)
+    the run it serves (for the ETA of both), or None; ``signals``: as for :func:`a_full` (also
+    polled while the reference's static fields relax)."""
+    problem = build(ref, comm=comm,
+                    poll=None if signals is None else lambda: stop_if_signalled(signals, comm))
     grid, model = problem.grid, problem.model
     p = ref["particles"][0]
     rc = ref["cell"]["radius"]

@@ -29,7 +29,7 @@ from phagompi.setup.scene import load_scene, to_toml
 from phagompi.simulation.callbacks import add_standard_callbacks
 from phagompi.simulation.loop import Interrupted, Simulation, Unstable
 from phagompi.simulation.schedules import Schedule, stride
-from phagompi.simulation.signals import SignalFlag
+from phagompi.simulation.signals import SignalFlag, stop_if_signalled
 
 EXIT_UNSTABLE = 3
 EXIT_INTERRUPTED = 4
@@ -79,23 +79,30 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     log(f"phagompi {__version__}, {comm.Get_size()} rank(s)")
     log(describe_scene(scene))
     full, errors = {}, {}
-    if scene["numerics"]["reference"] == "auto":
-        flag = SignalFlag().install()       # a signal stops the reference too, its state kept
+    flag = SignalFlag().install()           # a signal stops the reference too, its state kept
+    try:
+        if scene["numerics"]["reference"] == "auto":
+            try:
+                for i in range(len(scene["particles"])):
+                    entry = a_full(scene, i, comm, log=log, signals=flag)
+                    full[i], errors[i] = entry["A_full"], entry.get("A_full_error")
+                seen = comm.allreduce(flag.seen(), op=MPI.MAX)   # after the reference's last step
+                if seen:
+                    raise Interrupted(f"stopped by {flag.name(seen)} at its end (its A_full cached)")
+            except Interrupted as exc:
+                log.stop(f"the A_full reference was {exc}; what it computed is kept: the same "
+                         "command goes on from it")
+                rundir.set_status("interrupted", comm)
+                return EXIT_INTERRUPTED
         try:
-            for i in range(len(scene["particles"])):
-                entry = a_full(scene, i, comm, log=log, signals=flag)
-                full[i], errors[i] = entry["A_full"], entry.get("A_full_error")
-            seen = comm.allreduce(flag.seen(), op=MPI.MAX)   # after the reference's last step
-            if seen:
-                raise Interrupted(f"stopped by {flag.name(seen)} at its end (its A_full cached)")
+            problem = build(scene, comm=comm, log=log, poll=lambda: stop_if_signalled(flag, comm))
         except Interrupted as exc:
-            log.stop(f"the A_full reference was {exc}; what it computed is kept: the same "
-                     "command goes on from it")
+            log.stop(f"{exc} while relaxing the static fields (the set-up, before the first "
+                     "step): nothing to keep; the same command starts the run again")
             rundir.set_status("interrupted", comm)
             return EXIT_INTERRUPTED
-        finally:
-            flag.restore()
-    problem = build(scene, comm=comm, log=log)
+    finally:
+        flag.restore()
     log(problem.grid.describe())
     rundir.write_scene(to_toml(scene), comm)
     return execute(problem, rundir, full, log, errors=errors)

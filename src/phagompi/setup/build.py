@@ -60,10 +60,11 @@ def _physical_shift(grid, shift):
     return out
 
 
-def static_field(scene, grid, ops, shape, D, shift=None):
+def static_field(scene, grid, ops, shape, D, shift=None, poll=None):
     """A body's static field: ``numerics.static_init`` ``pixel`` (appendix A: the relaxed step
     function) or ``smooth`` (the continuum body, :func:`smooth_field`); from the cache of
-    relaxed fields where it holds this one (:mod:`phagompi.setup.static_cache`)."""
+    relaxed fields where it holds this one (:mod:`phagompi.setup.static_cache`).  ``poll``: a
+    collective callable called after every relaxation step (it may raise to stop: a signal)."""
     m = scene["model"]
     parts = static_cache.parameters(scene, grid, shape, D, shift)
     field = static_cache.load(grid, parts)      # computed before with the same parameters
@@ -71,17 +72,19 @@ def static_field(scene, grid, ops, shape, D, shift=None):
         return field
     if scene["numerics"]["static_init"] == "pixel":
         field = relax_indicator(grid, ops, _indicator(grid, shape, shift), D,
-                                m["static_relax_time"], m["static_dt"])
+                                m["static_relax_time"], m["static_dt"], poll)
     else:
-        field = smooth_field(grid, ops, shape, D, m["static_relax_time"], m["static_dt"], shift)
+        field = smooth_field(grid, ops, shape, D, m["static_relax_time"], m["static_dt"], shift,
+                             poll)
     static_cache.store(grid, parts, field)
     return field
 
 
-def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static=None):
+def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static=None, poll=None):
     """Place particle ``index`` against the cell, relax its Phi (and Psi), return its Body.
 
-    ``static`` maps body names to (Phi, Psi) already computed (from a checkpoint)."""
+    ``static`` maps body names to (Phi, Psi) already computed (from a checkpoint); ``poll`` as
+    for :func:`static_field`."""
     p = scene["particles"][index]
     m = scene["model"]
     shape = place_particle(p, cell_center, cell_extent)
@@ -95,28 +98,30 @@ def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static
     if static and name in static:
         phi, psi = static[name]
     else:
-        phi = static_field(scene, grid, ops, shape, m["D_phi"], shift)
+        phi = static_field(scene, grid, ops, shape, m["D_phi"], shift, poll)
         psi = phi
         if p["D_psi"] is not None and p["D_psi"] != m["D_phi"]:
-            psi = static_field(scene, grid, ops, shape, p["D_psi"], shift)
+            psi = static_field(scene, grid, ops, shape, p["D_psi"], shift, poll)
     return Body(name=name, kind="particle", Phi=phi, Psi=psi, kappa=p["kappa"],
                 beta=p["beta"], lam=m["lambda"], appear_time=p["appear_time"], index=index)
 
 
-def make_substrate_body(scene, grid, ops, static=None):
+def make_substrate_body(scene, grid, ops, static=None, poll=None):
     s, m = scene["substrate"], scene["model"]
     if static and "substrate" in static:
         phi = static["substrate"][0]
     else:
-        phi = static_field(scene, grid, ops, Substrate(s["height"]), m["D_phi"])
+        phi = static_field(scene, grid, ops, Substrate(s["height"]), m["D_phi"], poll=poll)
     return Body(name="substrate", kind="substrate", Phi=phi, Psi=phi, kappa=s["kappa"], beta=s["beta"],
                 lam=s["lambda"])
 
 
-def build(scene, comm=None, grid=None, initial_rho=None, V0=None, static=None, log=None):
+def build(scene, comm=None, grid=None, initial_rho=None, V0=None, static=None, log=None,
+          poll=None):
     """Build the problem of a resolved scene (``initial_rho``/``V0`` override the tanh cell,
     ``static`` gives static fields by body name instead of relaxing them; ``log`` receives the
-    model's line naming its kernel engine)."""
+    model's line naming its kernel engine; ``poll``, a collective callable, is called after
+    every static-field relaxation step and may raise to stop the build: a signal)."""
     grid = make_grid(scene, comm) if grid is None else grid
     ops = Operators(grid)
     m = scene["model"]
@@ -125,13 +130,14 @@ def build(scene, comm=None, grid=None, initial_rho=None, V0=None, static=None, l
     check_inside(grid.lengths, "the cell", center, [rc] * 3, interface_width(m["D_rho"]))
     bodies = []
     if scene["substrate"]["enabled"]:
-        bodies.append(make_substrate_body(scene, grid, ops, static))
+        bodies.append(make_substrate_body(scene, grid, ops, static, poll))
     pending = []
     for i, p in enumerate(scene["particles"]):
         if p["appear_time"] > 0:
             pending.append(i)
         else:
-            bodies.append(make_particle_body(scene, grid, ops, i, center, lambda e: rc, static))
+            bodies.append(make_particle_body(scene, grid, ops, i, center, lambda e: rc, static,
+                                             poll))
     rho = tanh_sphere(grid, center, rc, m["D_rho"]) if initial_rho is None else initial_rho
     V0 = grid.integral(rho) if V0 is None else V0
     model = PhagocytosisModel(grid, ops, Parameters.from_scene(m), bodies, V0,
