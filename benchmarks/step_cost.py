@@ -6,9 +6,13 @@ script runs it under either ``PYTHONPATH``; 1 rank, OMP_NUM_THREADS=1.
   step_cost.py rhs N SCHEME STEPS     ms per right-hand side of the sphere scene (box 102.4 um,
                                       static relaxation 0.1 s) and its FFT floor; ``adaptive``
                                       steps with its controller's dt from 1e-3 s (tol 1e-4)
-  step_cost.py run SCHEME DT T_END    the demo (dx 0.8, no reference) to T_END: a run's loop
+  step_cost.py run SCHEME DT T_END [warm] [CONSTRAINT]
+                                      the demo (dx 0.8, no reference) to T_END: a run's loop
                                       with its callbacks (finite check, observables), ms/RHS,
-                                      final A; ``paper`` with the explicit constraint
+                                      A per output; ``paper`` with the explicit constraint
+                                      unless CONSTRAINT says; ``warm``: the same run made once
+                                      before the timed one in the same process (kernels
+                                      loaded, imports done: the steady cost a long run sees)
   step_cost.py setup N                set-up of the sphere scene at N^3 (plans, static fields,
                                       model, state) and one ``paper`` step, seconds
   step_cost.py planner N REPS         fwd+bwd ms with FFTW_ESTIMATE and FFTW_MEASURE, planning s
@@ -60,23 +64,25 @@ def rhs(n, scheme, steps):
                 rhs=count[0], dt_last=integ.dt)
 
 
-def run(scheme, dt, t_end):
+def run(scheme, dt, t_end, warm="cold", constraint=None):
     from phagompi.physics.observables import Observables
     from phagompi.setup.scene import load_scene
     from phagompi.simulation.callbacks import standard_simulation
 
+    constraint = constraint or ("explicit" if scheme == "paper" else None)
     sets = ["numerics.reference=none", f"time.t_end={t_end}", f"time.scheme={scheme}",
-            f"time.dt={dt}"] + (["numerics.constraint=explicit"] if scheme == "paper" else [])
+            f"time.dt={dt}"] + ([f"numerics.constraint={constraint}"] if constraint else [])
     scene = load_scene("demo", sets)
-    problem = build(scene)
-    integ = _integrator(problem, scheme, dt)
-    sim = standard_simulation(problem, integ, t_end, scene["time"]["output_every"],
-                              Observables(problem, {0: 1.0}))
-    t0 = time.perf_counter()
-    sim.run()
-    wall = time.perf_counter() - t0
+    for _ in range(2 if warm == "warm" else 1):
+        problem = build(scene)
+        integ = _integrator(problem, scheme, dt)
+        sim = standard_simulation(problem, integ, t_end, scene["time"]["output_every"],
+                                  Observables(problem, {0: 1.0}))
+        t0 = time.perf_counter()
+        sim.run()
+        wall = time.perf_counter() - t0
     rows = sim.callback("observables").rows
-    return dict(scheme=scheme, dt=dt, t_end=t_end, steps=sim.step, rhs=sim.rhs_evaluations,
+    return dict(scheme=scheme, dt=dt, t_end=t_end, warm=warm, steps=sim.step, rhs=sim.rhs_evaluations,
                 wall_s=wall, ms_rhs=1e3 * wall / sim.rhs_evaluations,
                 A=[r["A"] for r in rows])
 
@@ -122,7 +128,7 @@ if __name__ == "__main__":
     if what == "rhs":
         r = rhs(int(args[0]), args[1], int(args[2]))
     elif what == "run":
-        r = run(args[0], float(args[1]), float(args[2]))
+        r = run(args[0], float(args[1]), float(args[2]), *args[3:5])
     elif what == "setup":
         r = setup(int(args[0]))
     elif what == "planner":

@@ -270,15 +270,27 @@ def test_fftw_wisdom_is_kept_and_the_same_wisdom_gives_the_same_plan(tmp_path, m
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_the_sum_of_squares_in_held_arrays_is_the_formula_bit_for_bit(dtype):
-    grid = Grid((12, 10, 8), 1.0, dtype=dtype)
+@pytest.mark.parametrize("shape", [(12, 10, 8), (8, 6, 7)], ids=["even", "odd"])
+def test_the_sum_of_squares_is_the_formula(dtype, shape):
+    """The adaptive step's five sums of squares a step: with compiled loops (float64) one pass
+    of jit.weighted_sum_squares, within 1e-14 of the correctly rounded sum (math.fsum) of the
+    weighted squares, no held arrays; otherwise numpy in held arrays, bit for bit the formula."""
+    grid = Grid(shape, 1.0, dtype=dtype)
     rng = np.random.default_rng(grid.rank)
+    compiled = grid.backend.engine == "numba" and dtype == "float64"
     for _ in range(2):                         # the held arrays reused
         u_hat = grid.forward(rng.standard_normal(grid.physical.shape).astype(grid.real_dtype))
-        local = float(np.sum(grid._hermitian_weight * (u_hat.real ** 2 + u_hat.imag ** 2),
-                             dtype=np.float64))
-        assert grid.spectral_sum_squares(u_hat) == grid.comm.allreduce(local)
-    assert grid._squares[0].dtype == grid.real_dtype
+        squares = grid._hermitian_weight * (u_hat.real ** 2 + u_hat.imag ** 2)
+        if compiled:
+            exact = grid.comm.allreduce(math.fsum(squares.astype(np.float64).ravel()))
+            assert grid.spectral_sum_squares(u_hat) == pytest.approx(exact, rel=1e-14, abs=0)
+        else:
+            local = float(np.sum(squares, dtype=np.float64))
+            assert grid.spectral_sum_squares(u_hat) == grid.comm.allreduce(local)
+    if compiled:
+        assert getattr(grid, "_squares", None) is None
+    else:
+        assert grid._squares[0].dtype == grid.real_dtype
 
 
 def test_a_static_field_cache_that_cannot_be_written_costs_only_a_log_line(tmp_path, monkeypatch,

@@ -32,6 +32,7 @@ import numpy
 from phagompi import config
 from phagompi.core import comm as _comm
 from phagompi.core.backend import Backend, get_backend, real_and_complex, set_threads
+from phagompi.core.kernels import jit
 from phagompi.core.fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
 
 _LIVE = weakref.WeakSet()
@@ -360,6 +361,7 @@ class Grid:
             w[-1] = 1.0
         sl = self.spectral_slices[2]
         self._hermitian_weight = self.backend.from_host(w[sl].reshape(1, 1, -1))
+        self._hermitian_weight_1d = numpy.ascontiguousarray(w[sl], dtype=numpy.float64)
 
     # ------------------------------------------------------------------ reductions
     def sum(self, a):
@@ -403,10 +405,16 @@ class Grid:
     def spectral_sum_squares(self, u_hat):
         """sum over all modes of |u_hat|^2 (= mean of u^2 by Parseval), Hermitian pairs counted.
 
-        The weighted squares ``w (re^2 + im^2)`` go into two real arrays kept for the next
-        call (the adaptive step makes five sums a step): the same products in the same order
-        as new arrays would hold, so the same sum."""
+        With compiled loops (engine numba, complex128) one pass of
+        :func:`phagompi.core.kernels.jit.weighted_sum_squares` (the adaptive step makes five
+        sums a step; in C order, so the same value as numpy's to round-off, not the same bits);
+        otherwise the weighted squares ``w (re^2 + im^2)`` go into two real arrays kept for the
+        next call and numpy sums them."""
         xp = self.xp
+        if self.backend.engine == "numba":     # one compiled pass (round-off, not the bits)
+            local = jit.weighted_sum_squares(u_hat, self._hermitian_weight_1d)
+            if local is not None:
+                return self.comm.allreduce(local, op=_comm.SUM)
         re, im = u_hat.real, u_hat.imag
         held = getattr(self, "_squares", None)
         if held is None or held[0].shape != re.shape or held[0].dtype != re.dtype:

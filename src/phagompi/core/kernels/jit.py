@@ -263,6 +263,45 @@ def _load_many(key, temps, results, names, arrays, single):
     return _kernels[key]
 
 
+SUM_SQUARES = """import numba
+
+
+# sum over (i, j, k) of w[k] |u[i, j, k]|^2, in C order, one accumulator
+@numba.njit(cache=True, nogil=True)
+def kernel(u, w):
+    s = 0.0
+    for i in range(u.shape[0]):
+        for j in range(u.shape[1]):
+            for k in range(u.shape[2]):
+                v = u[i, j, k]
+                s += w[k] * (v.real * v.real + v.imag * v.imag)
+    return s
+"""
+
+
+def weighted_sum_squares(u, w):
+    """The sum over all elements of ``w[k] |u[i, j, k]|^2`` (``u`` a C-contiguous complex128
+    3D array, ``w`` float64 of its last axis' length) by one compiled loop that reads ``u``
+    once and allocates nothing; None where it does not apply or fails (the caller then sums by
+    numpy).  The order differs from numpy's pairwise sum: the same value to round-off (about
+    n 1e-16 relative), not the same bits."""
+    if (u.dtype != numpy.complex128 or u.ndim != 3 or not u.flags.c_contiguous
+            or w.dtype != numpy.float64 or w.shape != (u.shape[2],)):
+        return None
+    key = ("sum_squares",)
+    if key in _failed:
+        return None
+    try:
+        if key not in _kernels:
+            _kernels[key] = _compile(SUM_SQUARES)
+        return float(_kernels[key](u, w))
+    except Exception as exc:  # as in evaluate: the caller's numpy does the work
+        _failed[key] = f"{type(exc).__name__}: {exc}"
+        log.warning("kernels: the sum of squares' loop failed (%s); numpy sums instead",
+                    _failed[key])
+        return None
+
+
 def _compile(text):
     """Write ``text`` to the kernel cache where its file is missing or differs, and return the
     ``kernel`` of ``text`` itself, compiled from it (the file is only numba's cache key)."""
