@@ -122,12 +122,18 @@ class Simulation:
         self._running = False
 
     def unstable(self, field, what):
-        """The :class:`Unstable` error for ``field``, with the advice for this integrator."""
+        """The :class:`Unstable` error for ``field``, with the advice for this integrator: a
+        smaller step, and how to tell the step's limit from the model's own blow-up (issue 22:
+        the alpha 8, r_p 3 run stops at about the same model time at time.tol 1e-4 and 1e-5)."""
         head = f"unstable at t = {self.t:g} s (step {self.step}): {field}: {what}; "
+        same = "; a stop at the same model time again is the model's blow-up, not the step's"
         if self.adaptive:
-            return Unstable(head + f"lower time.tol (now {self.integrator.tol:g})")
+            tol = self.integrator.tol
+            return Unstable(head + f"lower time.tol (now {tol:g}), try time.tol = {tol / 10:g}"
+                            + same)
         dt = self.integrator.dt
-        return Unstable(head + f"time.dt = {dt:g} is too large, try time.dt = {dt / 4:g}")
+        return Unstable(head + f"time.dt = {dt:g} may be too large, try time.dt = {dt / 4:g}"
+                        + same)
 
     # ------------------------------------------------------------------ running
     def done(self):
