@@ -1,0 +1,187 @@
+"""Where the time of a distributed transform goes (issue 24 item 4), one JSON line per size:
+
+    mpiexec -n 2 .venv/bin/python benchmarks/transposes.py 128 [256 ...]        (REPEAT=9)
+    mpiexec -n 2 .venv/bin/python benchmarks/transposes.py grid 128 [256 ...]   (the Grid)
+
+For the grid's PFFT plan (FFTW_ESTIMATE, pencil, as a run makes it) it times, median over
+REPEAT, a forward and a backward transform whole, each of their serial FFT stages alone and
+each redistribution alone: mpi4py-fft's ``Transfer`` (one ``Alltoallw`` with subarray
+datatypes) against the same redistribution packed by numpy into one contiguous buffer, sent by
+``Alltoallv`` of bytes and unpacked (``packed``), and checks that both give the same array
+bit for bit (a redistribution only moves values: any difference is a bug, and every element is
+compared).  On one rank there is no redistribution: the row gives the serial stages only.
+
+``grid``: the Grid's own forward and backward (what a step pays: the engine a run takes, its
+copies and scaling), pencil and slab, and on one rank 1 and 2 FFTW threads, each twice,
+alternating; and whether pencil and slab give the same transforms bit for bit (every element
+of the gathered spectral and physical arrays compared).
+"""
+
+import json
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+from mpi4py import MPI
+from mpi4py_fft.pencil import _blockdist
+
+from phagompi.core.fft import make_pfft
+
+REPEAT = int(os.environ.get("REPEAT", "9"))
+
+
+class Packed:
+    """The redistribution of a ``Transfer`` (arrayA aligned in axisA -> arrayB aligned in
+    axisB) by explicit packing: the block for rank s is arrayA's part of axisA that s holds in
+    B, copied contiguous; the block from rank r is arrayB's part of axisB that r holds in A."""
+
+    def __init__(self, t):
+        self.t, comm = t, t.comm
+        size = comm.Get_size()
+        self.comm, self.size = comm, size
+        item = t.dtype.itemsize
+        self.send_sl, self.recv_sl = [], []
+        scount, rcount = [], []
+        for s in range(size):
+            n, st = _blockdist(t.shape[t.axisA], size, s)
+            sl = [slice(None)] * len(t.subshapeA)
+            sl[t.axisA] = slice(st, st + n)
+            self.send_sl.append(tuple(sl))
+            shp = list(t.subshapeA)
+            shp[t.axisA] = n
+            scount.append(int(np.prod(shp)) * item)
+            n, st = _blockdist(t.shape[t.axisB], size, s)
+            sl = [slice(None)] * len(t.subshapeB)
+            sl[t.axisB] = slice(st, st + n)
+            self.recv_sl.append(tuple(sl))
+            shp = list(t.subshapeB)
+            shp[t.axisB] = n
+            rcount.append(int(np.prod(shp)) * item)
+        self.sc, self.rc = scount, rcount
+        self.sd = [int(x) for x in np.cumsum([0] + scount[:-1])]
+        self.rd = [int(x) for x in np.cumsum([0] + rcount[:-1])]
+        self.sbuf = np.empty(sum(scount), np.uint8)
+        self.rbuf = np.empty(sum(rcount), np.uint8)
+
+    def _move(self, a, b, send_sl, recv_sl, sc, sd, rc, rd, sbuf, rbuf):
+        for s in range(self.size):
+            blk = a[send_sl[s]]
+            np.copyto(sbuf[sd[s]:sd[s] + sc[s]].view(a.dtype).reshape(blk.shape), blk)
+        self.comm.Alltoallv([sbuf, (sc, sd), MPI.BYTE], [rbuf, (rc, rd), MPI.BYTE])
+        for r in range(self.size):
+            dst = b[recv_sl[r]]
+            np.copyto(dst, rbuf[rd[r]:rd[r] + rc[r]].view(b.dtype).reshape(dst.shape))
+
+    def forward(self, a, b):
+        self._move(a, b, self.send_sl, self.recv_sl, self.sc, self.sd, self.rc, self.rd,
+                   self.sbuf, self.rbuf)
+
+    def backward(self, b, a):
+        self._move(b, a, self.recv_sl, self.send_sl, self.rc, self.rd, self.sc, self.sd,
+                   self.rbuf, self.sbuf)
+
+
+def _median(comm, f):
+    times = []
+    for _ in range(REPEAT):
+        comm.Barrier()
+        t0 = time.perf_counter()
+        f()
+        comm.Barrier()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def measure(n):
+    comm = MPI.COMM_WORLD
+    pfft = make_pfft(comm, (n, n, n), np.float64, "pencil", "FFTW_ESTIMATE", None)
+    rng = np.random.default_rng(comm.Get_rank())
+    u = rng.standard_normal(pfft.forward.input_array.shape)
+    uh = pfft.forward(u).copy()
+    row = dict(n=n, ranks=comm.Get_size(), repeat=REPEAT,
+               forward_ms=_median(comm, lambda: pfft.forward(u)),
+               backward_ms=_median(comm, lambda: pfft.backward(uh)))
+    fw = pfft.forward
+    row["serial_ms"] = [_median(comm, lambda x=x: x()) for x in fw._xfftn]
+    transfers, compared, differ = [], 0, 0
+    for k, t in enumerate(pfft.transfer):
+        a = fw._xfftn[k].output_array
+        b = fw._xfftn[k + 1].input_array
+        a[...] = rng.standard_normal(a.shape) + (1j * rng.standard_normal(a.shape)
+                                                 if np.iscomplexobj(a) else 0)
+        p = Packed(t)
+        ref_b, got_b = np.empty_like(b), np.empty_like(b)
+        t.forward(a, ref_b)
+        p.forward(a, got_b)
+        ref_a, got_a = np.empty_like(a), np.empty_like(a)
+        t.backward(ref_b, ref_a)
+        p.backward(ref_b, got_a)
+        for x, y in ((ref_b, got_b), (ref_a, got_a), (ref_a, a)):
+            compared += x.size
+            differ += int(np.count_nonzero(x.view(np.uint8) != y.view(np.uint8)))
+        transfers.append(dict(
+            bytes=int(a.nbytes),
+            alltoallw_fwd_ms=_median(comm, lambda: t.forward(a, b)),
+            packed_fwd_ms=_median(comm, lambda: p.forward(a, b)),
+            alltoallw_bwd_ms=_median(comm, lambda: t.backward(b, a)),
+            packed_bwd_ms=_median(comm, lambda: p.backward(b, a))))
+    row["transfers"] = transfers
+    row["compared"] = comm.allreduce(compared)
+    row["differ"] = comm.allreduce(differ)
+    pfft.destroy()
+    return row
+
+
+def grid_rows(n):
+    from phagompi.core.grid import Grid
+
+    comm = MPI.COMM_WORLD
+    cases = [("pencil", 1), ("slab", 1)] + ([("pencil", 2)] if comm.Get_size() == 1 else [])
+    rows, results = [], {}
+    for rep in range(2):
+        for dec, threads in cases:
+            g = Grid((n, n, n), 0.8, decomposition=dec, threads=threads)
+            x, y, z = g.coordinates()
+            u = np.sin(0.3 * x + 0.1) * np.cos(0.2 * y) * np.exp(-((z - 40) / 20) ** 2) + 0.01 * x * y
+            uh = g.forward(u.copy())
+            row = dict(n=n, ranks=comm.Get_size(), decomposition=dec, threads=threads, rep=rep,
+                       forward_ms=_median(comm, lambda: g.forward(u)),
+                       backward_ms=_median(comm, lambda: g.backward(uh)))
+            rows.append(row)
+            if rep == 0 and threads == 1:
+                pieces = comm.gather((g.spectral_slices, uh.copy()))
+                spec = None
+                if comm.Get_rank() == 0:
+                    spec = np.empty(g.spectral_shape, uh.dtype)
+                    for sl, blk in pieces:
+                        spec[sl] = blk
+                results[dec] = (spec, g.gather(g.backward(uh.copy())))
+            g.close()
+    same = None
+    if comm.Get_rank() == 0:
+        (a, b), (c, d) = results["pencil"], results["slab"]
+        same = dict(compared=int(a.size + b.size),
+                    differ=int(np.count_nonzero(a != c) + np.count_nonzero(b != d)))
+    return rows, same
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "grid":
+        for arg in sys.argv[2:]:
+            rows, same = grid_rows(int(arg))
+            if MPI.COMM_WORLD.Get_rank() == 0:
+                for r in rows:
+                    print("RESULT " + json.dumps(r), flush=True)
+                print("SAME " + json.dumps(same), flush=True)
+                if same["differ"]:
+                    sys.exit("transposes.py: pencil and slab transforms differ")
+        sys.exit(0)
+    for arg in sys.argv[1:]:
+        r = measure(int(arg))
+        if MPI.COMM_WORLD.Get_rank() == 0:
+            print("RESULT " + json.dumps(r), flush=True)
+            if r["differ"]:
+                sys.exit(f"transposes.py: the packed redistribution differs in {r['differ']} "
+                         f"of {r['compared']} bytes compared")

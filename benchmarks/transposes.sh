@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Where a distributed transform's time goes (issue 24 item 4): benchmarks/transposes.py on 1 and
+# 2 ranks, twice, alternating; the Grid's transforms (pencil, slab, 1 and 2 FFTW threads) and
+# mpi4py-fft's stages and redistributions (Alltoallw against packed Alltoallv).  About 4 min
+# on a quiet 2-core machine.  Usage: benchmarks/transposes.sh [SIZES]   (default "128 256")
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export OMP_NUM_THREADS=1
+PY=$PWD/.venv/bin/python
+SIZES=${1:-128 256}
+echo "load before: $(cut -d' ' -f1-3 /proc/loadavg)"
+for rep in 1 2; do
+    $PY benchmarks/transposes.py grid $SIZES
+    .venv/bin/mpiexec -n 2 $PY benchmarks/transposes.py grid $SIZES
+    $PY benchmarks/transposes.py $SIZES
+    .venv/bin/mpiexec -n 2 $PY benchmarks/transposes.py $SIZES
+done
+echo "load after: $(cut -d' ' -f1-3 /proc/loadavg)"
