@@ -1,0 +1,71 @@
+"""Which term limits the step of a run's late phase (issue 24 item 3): from a checkpoint of a
+run, step its state with a fixed-step scheme at DT for T s of model time, with scene keys
+changed (a term switched off or scaled), and say whether it stays stable:
+
+    .venv/bin/python tools/stability_probe.py RUN CKPT SCHEME DT T [KEY=VALUE ...]
+    .venv/bin/python tools/stability_probe.py /tmp/a4r10 ckpt_0000008106.h5 etdrk2 0.3 30 \\
+        model.lambda=5
+
+One rank.  The state is the checkpoint's (rho and p spectral); the static fields are the
+checkpoint's too, so only model parameters that do not shape the bodies may change (lambda,
+alpha, beta, kappa, mu, tau, D_rho, D_p, numerics.constraint).  Prints one line: stable (and
+how far rho, the overlap and P moved over T) or the model time where rho left [-0.5, 1.5] or
+went non-finite.  A change of parameters also moves the steady state: the drift says how far.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from phagompi.core.timesteppers import make_integrator
+from phagompi.io.checkpoint import collective_header, load_arrays
+from phagompi.physics.observables import Observables
+from phagompi.setup.build import build, make_grid
+from phagompi.setup.scene import apply_override, resolve, stored
+
+
+def main(run, ckpt, scheme, dt, t_span, sets):
+    comm = MPI.COMM_SELF
+    run = Path(run)
+    path = run / "checkpoints" / ckpt
+    header = collective_header(path, comm)
+    raw = stored(json.loads(header["scene"]))
+    raw = {k: v for k, v in raw.items() if k != "origin"}
+    for item in sets:
+        apply_override(raw, item)
+    scene = resolve(raw)
+    grid = make_grid(scene, comm)
+    names, bodies = json.loads(header["fields"]), json.loads(header["bodies"])
+    state, static = load_arrays(path, grid, names, bodies)
+    problem = build(scene, grid=grid, V0=float(header["V0"]), static=static)
+    model = problem.model
+    obs = Observables(problem, {0: 1.0})
+    first = obs.compute(state, float(header["t"]))
+    integ = make_integrator(scheme, grid, model.linear_coefficients(), dt)
+    t0 = t = float(header["t"])
+    steps = int(round(t_span / dt))
+    for k in range(steps):
+        state = integ.step(state, t, model.nonlinear).state
+        t = t0 + (k + 1) * dt
+        rho = grid.backward(state[0])
+        lo, hi = grid.min(rho), grid.max(rho)
+        if not (np.isfinite(lo) and np.isfinite(hi)) or lo < -0.5 or hi > 1.5:
+            print(f"UNSTABLE {scheme} dt {dt:g} {' '.join(sets)}: rho left [-0.5, 1.5] at "
+                  f"t = {t - t0:.4g} s after the checkpoint (step {k + 1}; min {lo:.3g}, max "
+                  f"{hi:.3g})", flush=True)
+            return 3
+    last = obs.compute(state, t)
+    print(f"stable {scheme} dt {dt:g} {' '.join(sets)}: {steps} steps, {t_span:g} s; overlap "
+          f"{first['overlap']:.3f} -> {last['overlap']:.3f}, P {first['P']:.4f} -> "
+          f"{last['P']:.4f}, rho in [{last['rho_min']:.3f}, {last['rho_max']:.3f}]", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    a = sys.argv[1:]
+    if len(a) < 5:
+        sys.exit(__doc__)
+    sys.exit(main(a[0], a[1], a[2], float(a[3]), float(a[4]), a[5:]))
