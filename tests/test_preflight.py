@@ -92,6 +92,7 @@ def no_heavy_work(monkeypatch):
 @pytest.mark.parametrize("scene,overrides,match", [
     ("sphere", ["grid.n=64", "grid.dx=1.0"], "does not fit in the box"),
     ("demo", ["time.t_end=0.015", "time.scheme=etdrk2", "time.dt=0.01"], r"time\.t_end = 0\.015: must be a multiple of time\.dt = 0\.01"),
+    ("demo", ["time.scheme=paper", "time.dt=0.2"], r"time\.output_every = 0\.5: must be a multiple of time\.dt = 0\.2"),
     ("demo", ["grid.n=24", "grid.dx=1.0", "cell.radius=9", "cell.center=[12,12,12]",
               "particles.0.radius=7", "particles.0.appear_time=1"], "engulfing shell"),
 ])

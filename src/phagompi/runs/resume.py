@@ -15,7 +15,7 @@ from mpi4py import MPI
 from phagompi import __version__
 from phagompi.io.checkpoint import CheckpointError, collective_header, load_arrays, newest_valid
 from phagompi.io.rundir import RunDirectory
-from phagompi.runs.run import execute
+from phagompi.runs.run import check_schedules, execute
 from phagompi.setup.build import build, make_grid
 from phagompi.setup.preflight import preflight
 from phagompi.setup.scene import (RESUMABLE_TEXT, apply_override, first_difference, format_value,
@@ -44,6 +44,7 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     saved = stored(json.loads(header["scene"]))
     scene = resumed_scene(path, saved, overrides, own, rundir.scene_path)
     preflight(scene, comm)
+    check_schedules(scene)
     grid = make_grid(scene, comm)
     names, bodies = json.loads(header["fields"]), json.loads(header["bodies"])
     state, static = load_arrays(path, grid, names, bodies)

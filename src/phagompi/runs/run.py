@@ -74,6 +74,7 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     comm = MPI.COMM_WORLD if comm is None else comm
     scene = load_scene(source, overrides)          # validation before any heavy work
     preflight(scene, comm)                         # box, overlaps, time, memory: still no work
+    check_schedules(scene)                         # output intervals against a fixed dt
     rundir = RunDirectory(out or default_out(scene)).prepare(comm, overwrite)
     log = rundir.logger(comm)
     log(f"phagompi {__version__}, {comm.Get_size()} rank(s)")
