@@ -103,7 +103,7 @@ def test_a_signal_during_the_static_relaxation_stops_the_run_at_once(tmp_path, r
     status, within = stop_status(signal.SIGTERM, ranks)
     assert time.perf_counter() - sent < within, output
     assert proc.returncode == status, output
-    assert "stopped by SIGTERM while relaxing the static fields" in output, output
+    assert "stopped by SIGTERM during the set-up (the static fields" in output, output
     assert "Traceback" not in output and "BAD TERMINATION" not in output
     run = tmp_path / "r"
     assert (run / "run.status").read_text() == "interrupted\n"

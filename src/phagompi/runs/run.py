@@ -97,9 +97,10 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
                 return EXIT_INTERRUPTED
         try:
             problem = build(scene, comm=comm, log=log, poll=lambda: stop_if_signalled(flag, comm))
+            stop_if_signalled(flag, comm)    # one seen after the last relaxation step is not lost
         except Interrupted as exc:
-            log.stop(f"{exc} while relaxing the static fields (the set-up, before the first "
-                     "step): nothing to keep; the same command starts the run again")
+            log.stop(f"{exc} during the set-up (the static fields, before the first step): "
+                     "nothing to keep; the same command starts the run again")
             rundir.set_status("interrupted", comm)
             return EXIT_INTERRUPTED
     finally:
