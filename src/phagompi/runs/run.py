@@ -103,11 +103,12 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
                      "nothing to keep; the same command starts the run again")
             rundir.set_status("interrupted", comm)
             return EXIT_INTERRUPTED
+        log(problem.grid.describe())
+        rundir.write_scene(to_toml(scene), comm)
+        # the loop's own flag goes over this one and takes over a signal it has already seen
+        return execute(problem, rundir, full, log, errors=errors)
     finally:
         flag.restore()
-    log(problem.grid.describe())
-    rundir.write_scene(to_toml(scene), comm)
-    return execute(problem, rundir, full, log, errors=errors)
 
 
 def integrator_for(problem):
