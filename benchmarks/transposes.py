@@ -32,33 +32,29 @@ from phagompi.core.fft import make_pfft
 REPEAT = int(os.environ.get("REPEAT", "9"))
 
 
+def _block(subshape, axis, length, size, rank, dtype):
+    """(the slices of ``subshape`` that rank ``rank`` holds of ``axis`` in mpi4py-fft's block
+    distribution of ``length`` points, their size in bytes)."""
+    n, start = _blockdist(length, size, rank)
+    sl = [slice(None)] * len(subshape)
+    sl[axis] = slice(start, start + n)
+    shape = list(subshape)
+    shape[axis] = n
+    return tuple(sl), int(np.prod(shape)) * np.dtype(dtype).itemsize
+
+
 class Packed:
     """The redistribution of a ``Transfer`` (arrayA aligned in axisA -> arrayB aligned in
     axisB) by explicit packing: the block for rank s is arrayA's part of axisA that s holds in
     B, copied contiguous; the block from rank r is arrayB's part of axisB that r holds in A."""
 
     def __init__(self, t):
-        self.t, comm = t, t.comm
-        size = comm.Get_size()
-        self.comm, self.size = comm, size
-        item = t.dtype.itemsize
-        self.send_sl, self.recv_sl = [], []
-        scount, rcount = [], []
-        for s in range(size):
-            n, st = _blockdist(t.shape[t.axisA], size, s)
-            sl = [slice(None)] * len(t.subshapeA)
-            sl[t.axisA] = slice(st, st + n)
-            self.send_sl.append(tuple(sl))
-            shp = list(t.subshapeA)
-            shp[t.axisA] = n
-            scount.append(int(np.prod(shp)) * item)
-            n, st = _blockdist(t.shape[t.axisB], size, s)
-            sl = [slice(None)] * len(t.subshapeB)
-            sl[t.axisB] = slice(st, st + n)
-            self.recv_sl.append(tuple(sl))
-            shp = list(t.subshapeB)
-            shp[t.axisB] = n
-            rcount.append(int(np.prod(shp)) * item)
+        self.t, self.comm = t, t.comm
+        self.size = size = t.comm.Get_size()
+        send = [_block(t.subshapeA, t.axisA, t.shape[t.axisA], size, s, t.dtype) for s in range(size)]
+        recv = [_block(t.subshapeB, t.axisB, t.shape[t.axisB], size, s, t.dtype) for s in range(size)]
+        (self.send_sl, scount), (self.recv_sl, rcount) = zip(*send), zip(*recv)
+        scount, rcount = list(scount), list(rcount)
         self.sc, self.rc = scount, rcount
         self.sd = [int(x) for x in np.cumsum([0] + scount[:-1])]
         self.rd = [int(x) for x in np.cumsum([0] + rcount[:-1])]
