@@ -45,6 +45,20 @@ def _pythons(pid):
             if "python" in Path(f"/proc/{p}/cmdline").read_bytes().split(b"\0")[0].decode()]
 
 
+def _start(cmd, ranks, env, cwd):
+    """The command on ``ranks`` ranks, returned once every rank has installed phagompi's flag
+    (SIGTERM is caught only by it, which takes SIGUSR1 and SIGINT at once; the MPI library may
+    catch SIGUSR1 itself from its start), or after 120 s."""
+    proc = subprocess.Popen(mpirun(ranks, *cmd) if ranks > 1 else cmd, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env, cwd=cwd)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if len([p for p in _pythons(proc.pid) if _catches(p, signal.SIGTERM)]) == ranks:
+            break
+        time.sleep(0.2)
+    return proc
+
+
 @pytest.mark.parametrize("ranks,args,signum", [
     (1, ["bench", "fft", "--n", "32", "--repeat", "10000000"], signal.SIGTERM),
     (2, ["bench", "step", "--n", "32", "--steps", "10000000"], signal.SIGTERM),
@@ -53,16 +67,7 @@ def _pythons(pid):
 def test_a_stateless_command_stops_on_a_signal_with_one_line(tmp_path, ranks, args, signum):
     cmd = [sys.executable, "-m", "phagompi.commands.cli", *args, *(
         ["--out", str(tmp_path / "rv")] if args[0] == "reduced-vs-3d" else [])]
-    proc = subprocess.Popen(mpirun(ranks, *cmd) if ranks > 1 else cmd, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=mpirun_env(), cwd=tmp_path)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        # SIGTERM: caught only by phagompi's flag, which takes SIGUSR1 and SIGINT at once (the
-        # MPI library may catch SIGUSR1 itself from its start)
-        ranks_up = [p for p in _pythons(proc.pid) if _catches(p, signal.SIGTERM)]
-        if len(ranks_up) == ranks:
-            break
-        time.sleep(0.2)
+    proc = _start(cmd, ranks, mpirun_env(), tmp_path)
     if args[0] == "reduced-vs-3d":           # past the reduced solve and the 3D build: stepping
         head = [proc.stdout.readline(), proc.stdout.readline()]
         assert head[0].startswith("reduced model:") and "t~ 1e-06" in head[1], head
@@ -89,13 +94,7 @@ def test_a_signal_during_the_static_relaxation_stops_the_run_at_once(tmp_path, r
            "--set", "numerics.reference=none", "--set", "model.static_relax_time=1000",
            "--set", "model.static_dt=0.001"]
     env = dict(mpirun_env(), PHAGOMPI_CACHE=str(tmp_path / "cache"))
-    proc = subprocess.Popen(mpirun(ranks, *cmd) if ranks > 1 else cmd, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=env, cwd=tmp_path)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        if len([p for p in _pythons(proc.pid) if _catches(p, signal.SIGTERM)]) == ranks:
-            break
-        time.sleep(0.2)
+    proc = _start(cmd, ranks, env, tmp_path)
     time.sleep(1.0)
     sent = time.perf_counter()
     proc.send_signal(signal.SIGTERM)
