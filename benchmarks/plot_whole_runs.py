@@ -2,10 +2,10 @@
 setting and with the default numerics, and each one's |A - A_ref| against the fine reference,
 the whole-command wall times in the legend.
 
-    .venv/bin/python benchmarks/plot_whole_runs.py OUT PNG
+    .venv/bin/python benchmarks/plot_whole_runs.py OUT PNG [TITLE]
 
 OUT is whole_runs.sh's directory (its ``paper``, ``default`` and ``ref`` runs and
-``walls.txt``).
+``walls.txt``).  TITLE names the case (default: the demo's).
 """
 
 import sys
@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from phagompi import read_observables  # noqa: E402
 
 
-def main(out, png):
+def main(out, png, title="The demo (dx 0.8, 40^3, 1 rank) to 30 s"):
     out = Path(out)
     walls = dict(line.split() for line in (out / "walls.txt").read_text().splitlines())
     ref = read_observables(out / "ref", frame=False)
@@ -44,13 +44,12 @@ def main(out, png):
     bottom.set_xlabel("t (s)")
     bottom.legend(fontsize=7, loc="lower right")
     ratio = float(walls["paper"]) / float(walls["default"])
-    top.set_title(f"The demo (dx 0.8, 40^3, 1 rank) to 30 s, whole commands: {ratio:.1f}x",
-                  fontsize=9)
+    top.set_title(f"{title}, whole commands: {ratio:.1f}x", fontsize=9)
     fig.tight_layout()
     fig.savefig(png, dpi=90)
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
+    if len(sys.argv) not in (3, 4):
         sys.exit(__doc__)
-    main(sys.argv[1], sys.argv[2])
+    main(*sys.argv[1:])

@@ -2,6 +2,7 @@
 
     mpiexec -n 2 .venv/bin/python benchmarks/transposes.py 128 [256 ...]        (REPEAT=9)
     mpiexec -n 2 .venv/bin/python benchmarks/transposes.py grid 128 [256 ...]   (the Grid)
+    mpiexec -n 2 .venv/bin/python benchmarks/transposes.py contention 128 [256 ...]
 
 For the grid's PFFT plan (FFTW_ESTIMATE, pencil, as a run makes it) it times, median over
 REPEAT, a forward and a backward transform whole, each of their serial FFT stages alone and
@@ -10,6 +11,13 @@ datatypes) against the same redistribution packed by numpy into one contiguous b
 ``Alltoallv`` of bytes and unpacked (``packed``), and checks that both give the same array
 bit for bit (a redistribution only moves values: any difference is a bug, and every element is
 compared).  On one rank there is no redistribution: the row gives the serial stages only.
+
+``contention``: every rank times the Grid's one-rank transform of the whole grid (on
+``COMM_SELF``, each rank its own copy) while the other ranks do the same at the same moment,
+synchronised by a barrier of COMM_WORLD before each repetition: run with ``-n 1`` and ``-n 2``
+and the ratio says how much slower a serial transform gets when the other core transforms too
+(shared memory bandwidth and cache), the part of a 2-rank transform's cost that no
+decomposition or transpose can remove.
 
 ``grid``: the Grid's own forward and backward (what a step pays: the engine a run takes, its
 copies and scaling), pencil and slab, and on one rank 1 and 2 FFTW threads, each twice,
@@ -163,7 +171,32 @@ def grid_rows(n):
     return rows, same
 
 
+def contention_row(n):
+    from phagompi.core.grid import Grid
+
+    world = MPI.COMM_WORLD
+    g = Grid((n, n, n), 0.8, comm=MPI.COMM_SELF)
+    x, y, z = g.coordinates()
+    u = np.sin(0.3 * x + 0.1) * np.cos(0.2 * y) * np.exp(-((z - 40) / 20) ** 2) + 0.01 * x * y
+    uh = g.forward(u.copy())
+    fwd = _median(world, lambda: g.forward(u))
+    bwd = _median(world, lambda: g.backward(uh))
+    g.close()
+    per_rank = world.gather((fwd, bwd))
+    if world.Get_rank() == 0:
+        return dict(n=n, concurrent_processes=world.Get_size(), repeat=REPEAT,
+                    forward_ms=[round(f, 3) for f, _ in per_rank],
+                    backward_ms=[round(b, 3) for _, b in per_rank])
+    return None
+
+
 if __name__ == "__main__":
+    if sys.argv[1] == "contention":
+        for arg in sys.argv[2:]:
+            row = contention_row(int(arg))
+            if row is not None:
+                print("CONTENTION " + json.dumps(row), flush=True)
+        sys.exit(0)
     if sys.argv[1] == "grid":
         for arg in sys.argv[2:]:
             rows, same = grid_rows(int(arg))
