@@ -4,7 +4,9 @@
     mpiexec -n 2 .venv/bin/python benchmarks/transposes.py grid 128 [256 ...]   (the Grid)
     mpiexec -n 2 .venv/bin/python benchmarks/transposes.py contention 128 [256 ...]
 
-For the grid's PFFT plan (FFTW_ESTIMATE, pencil, as a run makes it) it times, median over
+For the grid's PFFT plan (FFTW_ESTIMATE, pencil, the axes that no rank splits collapsed into
+one serial stage, as a run makes it; ``STAGED=1``: one stage per axis, the plan of the 3/2
+padded grid) it times, median over
 REPEAT, a forward and a backward transform whole, each of their serial FFT stages alone and
 each redistribution alone: mpi4py-fft's ``Transfer`` (one ``Alltoallw`` with subarray
 datatypes) against the same redistribution packed by numpy into one contiguous buffer, sent by
@@ -100,11 +102,12 @@ def _median(comm, f):
 
 def measure(n):
     comm = MPI.COMM_WORLD
-    pfft = make_pfft(comm, (n, n, n), np.float64, "pencil", "FFTW_ESTIMATE", None)
+    pfft = make_pfft(comm, (n, n, n), np.float64, "pencil", "FFTW_ESTIMATE", None,
+                     collapse=os.environ.get("STAGED") != "1")
     rng = np.random.default_rng(comm.Get_rank())
     u = rng.standard_normal(pfft.forward.input_array.shape)
     uh = pfft.forward(u).copy()
-    row = dict(n=n, ranks=comm.Get_size(), repeat=REPEAT,
+    row = dict(n=n, ranks=comm.Get_size(), repeat=REPEAT, stages=len(pfft.forward._xfftn),
                forward_ms=_median(comm, lambda: pfft.forward(u)),
                backward_ms=_median(comm, lambda: pfft.backward(uh)))
     fw = pfft.forward
