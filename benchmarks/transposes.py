@@ -141,6 +141,12 @@ def measure(n):
     return row
 
 
+def _test_field(g):
+    """A smooth, non-symmetric field on the Grid ``g`` (the same in every mode)."""
+    x, y, z = g.coordinates()
+    return np.sin(0.3 * x + 0.1) * np.cos(0.2 * y) * np.exp(-((z - 40) / 20) ** 2) + 0.01 * x * y
+
+
 def grid_rows(n):
     from phagompi.core.grid import Grid
 
@@ -150,8 +156,7 @@ def grid_rows(n):
     for rep in range(2):
         for dec, threads in cases:
             g = Grid((n, n, n), 0.8, decomposition=dec, threads=threads)
-            x, y, z = g.coordinates()
-            u = np.sin(0.3 * x + 0.1) * np.cos(0.2 * y) * np.exp(-((z - 40) / 20) ** 2) + 0.01 * x * y
+            u = _test_field(g)
             uh = g.forward(u.copy())
             row = dict(n=n, ranks=comm.Get_size(), decomposition=dec, threads=threads, rep=rep,
                        forward_ms=_median(comm, lambda: g.forward(u)),
@@ -179,8 +184,7 @@ def contention_row(n):
 
     world = MPI.COMM_WORLD
     g = Grid((n, n, n), 0.8, comm=MPI.COMM_SELF)
-    x, y, z = g.coordinates()
-    u = np.sin(0.3 * x + 0.1) * np.cos(0.2 * y) * np.exp(-((z - 40) / 20) ** 2) + 0.01 * x * y
+    u = _test_field(g)
     uh = g.forward(u.copy())
     fwd = _median(world, lambda: g.forward(u))
     bwd = _median(world, lambda: g.backward(uh))

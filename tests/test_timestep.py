@@ -102,3 +102,48 @@ def test_implicit_constraint_converges_at_the_scheme_order_on_the_demo(scheme, o
     # pre-asymptotic: the observed order approaches the scheme's from above (2.36, 2.22 for
     # etdrk2, measured); first order would fail the etdrk2 case, second order the paper case
     assert all(order - 0.3 < o < order + 0.5 for o in orders), (scheme, errs, orders)
+
+
+def _stabilised_toy(g_gain, S):
+    """The toy problem with the constant S moved into the linear part: L - S, N + S u (the
+    same equation); the coupling then needs Int u itself (its ``target``)."""
+    grid, state, N, I0, lin = _toy(g_gain)
+
+    def NS(state, t):
+        n = N(state, t)
+        c = n.coupling
+        return Rhs([S * state[0]], c._replace(source=S * (c.excess + I0), target=I0))
+    return grid, state, NS, I0, [(lin[0][0], S)]
+
+
+@pytest.mark.parametrize("scheme", ["paper", "etdrk2", "adaptive"])
+def test_a_decaying_coupled_component_solves_its_excess_exactly(scheme):
+    """With c > 0 on the coupled component, the scalar solve's e' is the integral of the
+    update it enters (the k = 0 factors in closed form): Int u' - I0 = e' to round-off."""
+    grid, state, N, I0, lin = _stabilised_toy(0.002, 3.0)
+    integ = make_integrator(scheme, grid, lin, 0.2, tol=1e3)   # adaptive: accept all
+    solved = []
+    real = integ.solve_excess
+    integ.solve_excess = lambda c0, c1=None: solved.append(real(c0, c1)) or solved[-1]
+    for k in range(5):
+        state = integ.step(state, 0.2 * k, N, dt=0.2).state
+        e = grid.spectral_integrals(state[0])[0] - I0
+        assert abs(e - solved[-1]) < 1e-10 * I0, (k, e, solved[-1])
+    assert abs(solved[-1]) > 0.1      # still far from 0: the check compared real numbers
+
+
+@pytest.mark.parametrize("scheme,order", [("paper", 1), ("etdrk2", 2)])
+def test_a_stabilised_coupling_converges_to_the_same_solution(scheme, order):
+    """L - S, N + S u is the same equation: the excess converges to exp(-g W t) at the
+    scheme's order with S = 3 as without it."""
+    g_gain, W = 0.002, 512.0
+    exact = 5.0 * math.exp(-g_gain * W * 1.0)
+    errs = []
+    for dt in (0.1, 0.05, 0.025):
+        grid, state, N, I0, lin = _stabilised_toy(g_gain, 3.0)
+        integ = make_integrator(scheme, grid, lin, dt)
+        for k in range(int(round(1.0 / dt))):
+            state = integ.step(state, k * dt, N).state
+        errs.append(abs(grid.spectral_integrals(state[0])[0] - I0 - exact))
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
+    assert all(abs(o - order) < 0.2 for o in orders), (scheme, errs, orders)

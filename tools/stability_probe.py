@@ -6,6 +6,14 @@ changed (a term switched off or scaled), and say whether it stays stable:
     .venv/bin/python tools/stability_probe.py /tmp/a4r10 ckpt_0000008106.h5 etdrk2 0.3 30 \\
         model.lambda=5
 
+With SCHEME ``adaptive``, DT is its tol: the controller steps (from dt 0.05), stopping at
+every whole second for the observables, and one JSON line gives the accepted and rejected
+steps and the (t, overlap, P) series, to compare against a run at a finer tol:
+
+    .venv/bin/python tools/stability_probe.py RUN CKPT adaptive 1e-4 25 stab.rho=10
+
+``stab.rho=S`` / ``stab.p=S`` move a constant S from the right-hand side into the linear
+part of rho / of the three p (L - S, N + S u: a stabilised splitting of the same equation).
 One rank.  The state is the checkpoint's (rho and p spectral); the static fields are the
 checkpoint's too, so only model parameters that do not shape the bodies may change (lambda,
 alpha, beta, kappa, mu, tau, D_rho, D_p, numerics.constraint).  Prints one line: stable (and
@@ -27,8 +35,51 @@ from phagompi.setup.build import build, make_grid
 from phagompi.setup.scene import apply_override, resolve, stored
 
 
+def stabilised(model, stab):
+    """(linear coefficients, right-hand side) with the constant ``stab[name]`` moved from the
+    right-hand side into the linear part of each component (rho, or the three p): L - S, N + S u
+    (the same equation; a stabilising decay, exact in the exponential factors)."""
+    if not stab:
+        return model.linear_coefficients(), model.nonlinear
+    S = [stab.get(n if n == "rho" else "p", 0.0) for n in model.names]
+    linear = [(D, c + s) for (D, c), s in zip(model.linear_coefficients(), S)]
+    grid = model.grid
+
+    def nonlinear(state, t):
+        n = model.nonlinear(state, t)
+        for arr, u, s in zip(n.arrays, state, S):
+            if s:
+                arr += s * u
+        c = n.coupling
+        if c is not None:
+            n.coupling = c._replace(source=c.source + S[c.index] * (c.excess + model.V0),
+                                    target=model.V0)
+        return n
+    return linear, nonlinear
+
+
+def controlled(grid, linear, nonlinear, obs, state, t0, tol, t_span, stab):
+    """``adaptive`` at ``tol`` for ``t_span`` s, landing on each whole second after ``t0``."""
+    integ = make_integrator("adaptive", grid, linear, 0.05, tol=tol)
+    t, mark, series = t0, t0 + 1.0, []
+    while t < t0 + t_span - 1e-9:
+        dt = min(integ.dt_next, mark - t)
+        r = integ.step(state, t, nonlinear, dt=dt)
+        if r.accepted:
+            state, t = r.state, (mark if dt == mark - t else t + dt)
+            if t == mark:
+                o = obs.compute(state, t)
+                series.append((t, o["overlap"], o["P"]))
+                mark += 1.0
+    print(json.dumps(dict(tol=tol, stab=stab, accepted=integ.accepted, rejected=integ.rejected,
+                          series=series)), flush=True)
+    return 0
+
+
 def main(run, ckpt, scheme, dt, t_span, sets):
     comm = MPI.COMM_SELF
+    stab = {k[5:]: float(v) for k, v in (x.split("=", 1) for x in sets if x.startswith("stab."))}
+    sets = [x for x in sets if not x.startswith("stab.")]
     run = Path(run)
     path = run / "checkpoints" / ckpt
     header = collective_header(path, comm)
@@ -44,11 +95,15 @@ def main(run, ckpt, scheme, dt, t_span, sets):
     model = problem.model
     obs = Observables(problem, {0: 1.0})
     first = obs.compute(state, float(header["t"]))
-    integ = make_integrator(scheme, grid, model.linear_coefficients(), dt)
+    linear, nonlinear = stabilised(model, stab)
+    if scheme == "adaptive":
+        return controlled(grid, linear, nonlinear, obs, state, float(header["t"]), dt, t_span,
+                          stab)
+    integ = make_integrator(scheme, grid, linear, dt)
     t0 = t = float(header["t"])
     steps = int(round(t_span / dt))
     for k in range(steps):
-        state = integ.step(state, t, model.nonlinear).state
+        state = integ.step(state, t, nonlinear).state
         t = t0 + (k + 1) * dt
         rho = grid.backward(state[0])
         lo, hi = grid.min(rho), grid.max(rho)

@@ -19,7 +19,8 @@ component, with ``e(u) = Int u - I0`` a global scalar.  Linearised, it is the ra
 mu 0.02) would cap an explicit step at about 0.04 s.  The integrators keep the rest explicit and
 solve the scalar ``e`` implicitly at each stage (one division, :meth:`Integrator.solve_excess`
 for every scheme; the integral of the update is known in closed form because the linear part
-preserves the mean of a component whose coefficient ``c`` is 0):
+preserves the mean of a component whose coefficient ``c`` is 0, or scales it by the k = 0
+factors where ``c > 0``, a stabilising decay: then ``Coupling.target`` gives I0):
 
 * ``paper``: ``e' = (e + h S) / (1 + h g W)`` (linearly implicit Euler), ``S = Int N`` without
   the coupling, ``W = Int w``; then ``u' = E (u + h (N - g e' w))``.
@@ -76,11 +77,20 @@ def _phi_functions(xp, z):
     return phi1, phi2
 
 
+def _scalar_factors(z):
+    """(e^z, phi1(z), phi2(z)) of one real z < 0 (the k = 0 mode), series near 0."""
+    if abs(z) < 1e-3:
+        return math.exp(z), 1.0 + z / 2.0 + z * z / 6.0, 0.5 + z / 6.0 + z * z / 24.0
+    em1 = math.expm1(z)
+    return math.exp(z), em1 / z, (em1 - z) / (z * z)
+
+
 class Coupling(NamedTuple):
     """The stiff global part ``-gain * w * excess`` of component ``index`` of a right-hand side.
 
     ``w``: its spatial profile (spectral); ``excess``: ``e(u) = Int u_index - I0``; ``source``:
-    ``Int N_index`` without the coupling; ``weight``: ``Int w`` (physical integrals)."""
+    ``Int N_index`` without the coupling; ``weight``: ``Int w`` (physical integrals);
+    ``target``: I0."""
 
     index: int
     gain: float
@@ -88,6 +98,7 @@ class Coupling(NamedTuple):
     excess: float
     source: float
     weight: float
+    target: float = 0.0     # I0 (read only where the component's linear part decays)
 
 
 @dataclass
@@ -192,16 +203,29 @@ class Integrator:
     def solve_excess(self, c0, c1=None):
         """The coupling's excess e' = Int u' - I0 after a step of ``dt``, solved implicitly:
         linearly implicit Euler from ``c0`` (the coupling at the start), or with ``c1`` (at the
-        predictor) the trapezoidal rule.  Both use that the linear part keeps the mean of the
-        coupled component."""
-        if self.linear[c0.index][1] != 0:
-            raise ValueError(f"a coupling on component {c0.index} needs a linear part without "
-                             f"decay (c = {self.linear[c0.index][1]:g})")
+        predictor) the trapezoidal rule.  The linear part keeps the mean of the coupled
+        component (``c = 0``), or (``c > 0``, a stabilising decay) scales it by the k = 0
+        factors, known in closed form; then ``Int u`` itself enters, through ``target``."""
         dt, g = self.dt, c0.gain
+        c = self.linear[c0.index][1]
+        if c == 0:
+            if c1 is None:
+                return (c0.excess + dt * c0.source) / (1.0 + dt * g * c0.weight)
+            return ((c0.excess + 0.5 * dt * (c0.source - g * c0.weight * c0.excess + c1.source))
+                    / (1.0 + 0.5 * dt * g * c1.weight))
+        e0, p1, p2 = _scalar_factors(-c * dt)
+        decay = e0 * c0.excess + (e0 - 1.0) * c0.target     # e^z Int u - I0
         if c1 is None:
-            return (c0.excess + dt * c0.source) / (1.0 + dt * g * c0.weight)
-        return ((c0.excess + 0.5 * dt * (c0.source - g * c0.weight * c0.excess + c1.source))
-                / (1.0 + 0.5 * dt * g * c1.weight))
+            f = self._euler_weight(e0, p1)
+            return (decay + dt * f * c0.source) / (1.0 + dt * f * g * c0.weight)
+        return ((decay + dt * (p1 - p2) * (c0.source - g * c0.weight * c0.excess)
+                 + dt * p2 * c1.source) / (1.0 + dt * p2 * g * c1.weight))
+
+    @staticmethod
+    def _euler_weight(e0, p1):
+        """The k = 0 weight of dt N in the scheme's (first) stage: phi1(z) for the exponential
+        schemes' ``e^z u + dt phi1 N``."""
+        return p1
 
     def factors(self, i):
         return self._factors[self.linear[i]]
@@ -222,6 +246,10 @@ class PaperScheme(Integrator):
     name = "paper"
     UPDATE = "E * (u + dt * nu)"
     UPDATE_COUPLED = coupled(UPDATE, nu=("g1", "w"))
+
+    @staticmethod
+    def _euler_weight(e0, p1):
+        return e0        # E (u + dt N): the factor multiplies N too
 
     def _advance(self, state, t, nonlinear):
         n = as_rhs(nonlinear(state, t))
