@@ -12,6 +12,9 @@ steps and the (t, overlap, P) series, to compare against a run at a finer tol:
 
     .venv/bin/python tools/stability_probe.py RUN CKPT adaptive 1e-4 25 stab.rho=10
 
+``split.lambda=L`` takes the excluded volume out of the right-hand side (model.lambda 0) and
+applies it as the exact pointwise factor exp(-L Phi^2 dt/2) on rho before and after each step
+(Strang splitting; observables as of the run's lambda, A_full aside).
 ``stab.rho=S`` / ``stab.p=S`` move a constant S from the right-hand side into the linear
 part of rho / of the three p (L - S, N + S u: a stabilised splitting of the same equation).
 One rank.  The state is the checkpoint's (rho and p spectral); the static fields are the
@@ -58,13 +61,36 @@ def stabilised(model, stab):
     return linear, nonlinear
 
 
-def controlled(grid, linear, nonlinear, obs, state, t0, tol, t_span, stab):
+class Split:
+    """Strang splitting of the excluded volume: ``-rho sum_b lam Phi_b^2`` (``lam`` per unit
+    of Phi^2, the run's model.lambda; the model itself runs with lambda 0) as the exact
+    pointwise factor exp(-lam Phi^2 dt/2) on rho before and after each step of the rest."""
+
+    def __init__(self, grid, problem, lam):
+        self.grid = grid
+        self.rate = lam * sum(b.Phi ** 2 for b in problem.model.bodies)
+
+    def half(self, state, dt):
+        g = self.grid
+        rho = g.backward(state[0].copy())
+        rho *= np.exp(-0.5 * dt * self.rate)
+        return [g.forward(rho)] + list(state[1:])
+
+    def step(self, integ, state, t, nonlinear, dt):
+        r = integ.step(self.half(state, dt), t, nonlinear, dt=dt)
+        if not r.accepted:
+            return r
+        return r._replace(state=self.half(r.state, dt))
+
+
+def controlled(grid, linear, nonlinear, obs, state, t0, tol, t_span, stab, split=None):
     """``adaptive`` at ``tol`` for ``t_span`` s, landing on each whole second after ``t0``."""
     integ = make_integrator("adaptive", grid, linear, 0.05, tol=tol)
     t, mark, series = t0, t0 + 1.0, []
     while t < t0 + t_span - 1e-9:
         dt = min(integ.dt_next, mark - t)
-        r = integ.step(state, t, nonlinear, dt=dt)
+        r = (integ.step(state, t, nonlinear, dt=dt) if split is None
+             else split.step(integ, state, t, nonlinear, dt))
         if r.accepted:
             state, t = r.state, (mark if dt == mark - t else t + dt)
             if t == mark:
@@ -79,7 +105,10 @@ def controlled(grid, linear, nonlinear, obs, state, t0, tol, t_span, stab):
 def main(run, ckpt, scheme, dt, t_span, sets):
     comm = MPI.COMM_SELF
     stab = {k[5:]: float(v) for k, v in (x.split("=", 1) for x in sets if x.startswith("stab."))}
-    sets = [x for x in sets if not x.startswith("stab.")]
+    split_lam = [float(x.split("=", 1)[1]) for x in sets if x.startswith("split.lambda=")]
+    sets = [x for x in sets if not x.startswith(("stab.", "split."))]
+    if split_lam:
+        sets.append("model.lambda=0")
     run = Path(run)
     path = run / "checkpoints" / ckpt
     header = collective_header(path, comm)
@@ -96,14 +125,16 @@ def main(run, ckpt, scheme, dt, t_span, sets):
     obs = Observables(problem, {0: 1.0})
     first = obs.compute(state, float(header["t"]))
     linear, nonlinear = stabilised(model, stab)
+    split = Split(grid, problem, split_lam[0]) if split_lam else None
     if scheme == "adaptive":
         return controlled(grid, linear, nonlinear, obs, state, float(header["t"]), dt, t_span,
-                          stab)
+                          stab, split)
     integ = make_integrator(scheme, grid, linear, dt)
     t0 = t = float(header["t"])
     steps = int(round(t_span / dt))
     for k in range(steps):
-        state = integ.step(state, t, nonlinear).state
+        state = (integ.step(state, t, nonlinear).state if split is None
+                 else split.step(integ, state, t, nonlinear, dt).state)
         t = t0 + (k + 1) * dt
         rho = grid.backward(state[0])
         lo, hi = grid.min(rho), grid.max(rho)
