@@ -16,7 +16,8 @@ steps and the (t, overlap, P) series, to compare against a run at a finer tol:
 applies it as the exact pointwise factor exp(-L Phi^2 dt/2) on rho before and after each step
 (Strang splitting; observables as of the run's lambda, A_full aside).
 ``stab.rho=S`` / ``stab.p=S`` move a constant S from the right-hand side into the linear
-part of rho / of the three p (L - S, N + S u: a stabilised splitting of the same equation).
+part of rho / of the three p (L - S, N + S u: a stabilised splitting of the same equation);
+``stab.drho=s`` moves a diffusion s Lap rho the same way (L - s k^2, N + s k^2 rho_hat).
 One rank.  The state is the checkpoint's (rho and p spectral); the static fields are the
 checkpoint's too, so only model parameters that do not shape the bodies may change (lambda,
 alpha, beta, kappa, mu, tau, D_rho, D_p, numerics.constraint).  Prints one line: stable (and
@@ -45,14 +46,17 @@ def stabilised(model, stab):
     if not stab:
         return model.linear_coefficients(), model.nonlinear
     S = [stab.get(n if n == "rho" else "p", 0.0) for n in model.names]
-    linear = [(D, c + s) for (D, c), s in zip(model.linear_coefficients(), S)]
+    sig = [stab.get("drho", 0.0) if n == "rho" else 0.0 for n in model.names]
+    linear = [(D + d, c + s) for (D, c), s, d in zip(model.linear_coefficients(), S, sig)]
     grid = model.grid
 
     def nonlinear(state, t):
         n = model.nonlinear(state, t)
-        for arr, u, s in zip(n.arrays, state, S):
+        for arr, u, s, d in zip(n.arrays, state, S, sig):
             if s:
                 arr += s * u
+            if d:
+                arr += (d * grid.k2) * u
         c = n.coupling
         if c is not None:
             n.coupling = c._replace(source=c.source + S[c.index] * (c.excess + model.V0),
