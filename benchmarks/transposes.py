@@ -9,10 +9,9 @@ one serial stage, as a run makes it; ``STAGED=1``: one stage per axis, the plan 
 padded grid) it times, median over
 REPEAT, a forward and a backward transform whole, each of their serial FFT stages alone and
 each redistribution alone: mpi4py-fft's ``Transfer`` (one ``Alltoallw`` with subarray
-datatypes) against the same redistribution packed by numpy into one contiguous buffer, sent by
-``Alltoallv`` of bytes and unpacked (``packed``), and checks that both give the same array
-bit for bit (a redistribution only moves values: any difference is a bug, and every element is
-compared).  On one rank there is no redistribution: the row gives the serial stages only.
+datatypes) against the Grid's default, :class:`phagompi.core.fft.PackedTransfer` (contiguous
+blocks by one ``Alltoallv``, ``packed``), and checks that both give the same array bit for bit
+(a redistribution only moves values: any difference is a bug, and every element is compared).  On one rank there is no redistribution: the row gives the serial stages only.
 
 ``contention``: every rank times the Grid's one-rank transform of the whole grid (on
 ``COMM_SELF``, each rank its own copy) while the other ranks do the same at the same moment,
@@ -22,7 +21,7 @@ and the ratio says how much slower a serial transform gets when the other core t
 decomposition or transpose can remove.
 
 ``grid``: the Grid's own forward and backward (what a step pays: the engine a run takes, its
-copies and scaling), pencil and slab, and on one rank 1 and 2 FFTW threads, each twice,
+copies and scaling, with ``$PHAGOMPI_TRANSFER``'s redistribution), pencil and slab, and on one rank 1 and 2 FFTW threads, each twice,
 alternating; and whether pencil and slab give the same transforms bit for bit (every element
 of the gathered spectral and physical arrays compared).
 """
@@ -35,58 +34,10 @@ import time
 
 import numpy as np
 from mpi4py import MPI
-from mpi4py_fft.pencil import _blockdist
 
-from phagompi.core.fft import make_pfft
+from phagompi.core.fft import PackedTransfer, make_pfft
 
 REPEAT = int(os.environ.get("REPEAT", "9"))
-
-
-def _block(subshape, axis, length, size, rank, dtype):
-    """(the slices of ``subshape`` that rank ``rank`` holds of ``axis`` in mpi4py-fft's block
-    distribution of ``length`` points, their size in bytes)."""
-    n, start = _blockdist(length, size, rank)
-    sl = [slice(None)] * len(subshape)
-    sl[axis] = slice(start, start + n)
-    shape = list(subshape)
-    shape[axis] = n
-    return tuple(sl), int(np.prod(shape)) * np.dtype(dtype).itemsize
-
-
-class Packed:
-    """The redistribution of a ``Transfer`` (arrayA aligned in axisA -> arrayB aligned in
-    axisB) by explicit packing: the block for rank s is arrayA's part of axisA that s holds in
-    B, copied contiguous; the block from rank r is arrayB's part of axisB that r holds in A."""
-
-    def __init__(self, t):
-        self.t, self.comm = t, t.comm
-        self.size = size = t.comm.Get_size()
-        send = [_block(t.subshapeA, t.axisA, t.shape[t.axisA], size, s, t.dtype) for s in range(size)]
-        recv = [_block(t.subshapeB, t.axisB, t.shape[t.axisB], size, s, t.dtype) for s in range(size)]
-        (self.send_sl, scount), (self.recv_sl, rcount) = zip(*send), zip(*recv)
-        scount, rcount = list(scount), list(rcount)
-        self.sc, self.rc = scount, rcount
-        self.sd = [int(x) for x in np.cumsum([0] + scount[:-1])]
-        self.rd = [int(x) for x in np.cumsum([0] + rcount[:-1])]
-        self.sbuf = np.empty(sum(scount), np.uint8)
-        self.rbuf = np.empty(sum(rcount), np.uint8)
-
-    def _move(self, a, b, send_sl, recv_sl, sc, sd, rc, rd, sbuf, rbuf):
-        for s in range(self.size):
-            blk = a[send_sl[s]]
-            np.copyto(sbuf[sd[s]:sd[s] + sc[s]].view(a.dtype).reshape(blk.shape), blk)
-        self.comm.Alltoallv([sbuf, (sc, sd), MPI.BYTE], [rbuf, (rc, rd), MPI.BYTE])
-        for r in range(self.size):
-            dst = b[recv_sl[r]]
-            np.copyto(dst, rbuf[rd[r]:rd[r] + rc[r]].view(b.dtype).reshape(dst.shape))
-
-    def forward(self, a, b):
-        self._move(a, b, self.send_sl, self.recv_sl, self.sc, self.sd, self.rc, self.rd,
-                   self.sbuf, self.rbuf)
-
-    def backward(self, b, a):
-        self._move(b, a, self.recv_sl, self.send_sl, self.rc, self.rd, self.sc, self.sd,
-                   self.rbuf, self.sbuf)
 
 
 def _median(comm, f):
@@ -118,7 +69,7 @@ def measure(n):
         b = fw._xfftn[k + 1].input_array
         a[...] = rng.standard_normal(a.shape) + (1j * rng.standard_normal(a.shape)
                                                  if np.iscomplexobj(a) else 0)
-        p = Packed(t)
+        p = PackedTransfer(t, like=(a, b))
         ref_b, got_b = np.empty_like(b), np.empty_like(b)
         t.forward(a, ref_b)
         p.forward(a, got_b)
@@ -159,6 +110,7 @@ def grid_rows(n):
             u = _test_field(g)
             uh = g.forward(u.copy())
             row = dict(n=n, ranks=comm.Get_size(), decomposition=dec, threads=threads, rep=rep,
+                       transfer=getattr(g._fft, "transfer", None),
                        forward_ms=_median(comm, lambda: g.forward(u)),
                        backward_ms=_median(comm, lambda: g.backward(uh)))
             rows.append(row)

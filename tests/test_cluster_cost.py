@@ -77,6 +77,7 @@ def test_formula_matches_the_datatypes_the_transposes_send():
     mine = cc.transposes(shape, pgrid, coords)
     assert len(mine) == len(transfers)
     for t, plan in zip(mine, transfers):
+        plan = getattr(plan, "transfer", plan)      # the Alltoallw Transfer a PackedTransfer wraps
         assert t["size"] == plan.comm.Get_size() and t["rank"] == plan.comm.Get_rank()
         assert t["send"] == [d.Get_size() for d in plan._subtypesA]     # forward
         assert t["recv"] == [d.Get_size() for d in plan._subtypesB]     # backward sends these

@@ -208,3 +208,92 @@ def test_two_thirds_rule_truncates():
 def test_bad_arguments_name_the_field(kwargs, field):
     with pytest.raises((ValueError, RuntimeError), match=field.replace(".", r"\.")):
         Grid(**kwargs)
+
+
+def _random_like(a, rng):
+    out = rng.standard_normal(a.shape).astype(a.dtype)
+    if np.iscomplexobj(a):
+        out = out + 1j * rng.standard_normal(a.shape).astype(a.real.dtype)
+    return out
+
+
+def _offset_copy(a, offset):
+    """A C-contiguous copy of ``a`` whose address is ``offset`` bytes past a 64-byte boundary."""
+    raw = np.empty(a.nbytes + 128, np.uint8)
+    shift = (offset - raw.ctypes.data) % 64
+    out = raw[shift:shift + a.nbytes].view(a.dtype).reshape(a.shape)
+    out[...] = a
+    return out
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.parametrize("shape", [(13, 7, 11), (20, 18, 14)])        # uneven blocks
+@pytest.mark.parametrize("decomposition", ["pencil", "slab"])
+@pytest.mark.parametrize("collapse", [True, False])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_packed_transfer_moves_the_bytes_of_alltoallw(shape, decomposition, collapse, dtype):
+    """PackedTransfer against mpi4py-fft's Alltoallw Transfer, forward and backward, every
+    element of every rank compared as bytes, into destinations filled with nan first (a block
+    not written differs); once on the plan's arrays (sent from and received into directly where
+    contiguous and aligned) and once on copies 16 bytes off the agreed offset (every block
+    packed)."""
+    from phagompi.core.fft import PackedTransfer, make_pfft
+
+    comm = MPI.COMM_WORLD
+    pfft = make_pfft(comm, shape, dtype, decomposition, "FFTW_ESTIMATE", None, collapse=collapse)
+    rng = np.random.default_rng(comm.Get_rank())
+    compared = differ = 0
+    paths = set()
+    for k, t in enumerate(pfft.transfer):
+        a_plan = pfft.forward._xfftn[k].output_array
+        b_plan = pfft.forward._xfftn[k + 1].input_array
+        packed = PackedTransfer(t, like=(a_plan, b_plan))
+        for off in (None, (packed.offset + 16) % 64):
+            a = a_plan if off is None else _offset_copy(a_plan, off)
+            b = b_plan if off is None else _offset_copy(b_plan, off)
+            a[...] = _random_like(a, rng)
+            want_b, got_b = np.full_like(b, np.nan), b
+            got_b[...] = np.nan
+            t.forward(a, want_b)
+            packed.forward(a, got_b)
+            paths.add(packed.last)
+            want_a, got_a = np.full_like(a, np.nan), np.full_like(a, np.nan)
+            t.backward(want_b, want_a)
+            packed.backward(want_b, got_a)
+            paths.add(packed.last)
+            for x, y in ((want_b, got_b), (want_a, got_a), (want_a, a)):
+                compared += x.size
+                differ += int(np.count_nonzero(x.view(np.uint8) != y.view(np.uint8)))
+    compared, differ = comm.allreduce(compared), comm.allreduce(differ)
+    pfft.destroy()
+    assert len(pfft.transfer) >= 1 and compared > 0
+    assert differ == 0, f"{differ} of {compared} elements differ"
+    assert (False, False) in paths            # the packing path was taken at least once
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.parametrize("decomposition", ["pencil", "slab"])
+def test_the_grid_transforms_the_same_bits_with_either_transfer(decomposition, monkeypatch):
+    """The Grid's forward and backward transforms with PHAGOMPI_TRANSFER=packed (default) and
+    =alltoallw: the same bytes on every rank."""
+    rng = np.random.default_rng(3)
+    full = rng.standard_normal((20, 18, 14))
+    out = {}
+    for method in ("packed", "alltoallw"):
+        monkeypatch.setenv("PHAGOMPI_TRANSFER", method)
+        g = Grid(full.shape, 0.8, decomposition=decomposition)
+        assert g._fft.transfer == method and len(g.transposes) >= 1
+        u_hat = g.forward(g.local_part(full))
+        out[method] = (u_hat.copy(), g.backward(u_hat.copy()).copy())
+        g.close()
+    n = 0
+    for x, y in zip(out["packed"], out["alltoallw"]):
+        n += x.size
+        assert np.array_equal(x.view(np.uint8), y.view(np.uint8))
+    assert MPI.COMM_WORLD.allreduce(n) > 0
+
+
+def test_a_bad_transfer_method_is_named(monkeypatch):
+    monkeypatch.setenv("PHAGOMPI_TRANSFER", "alltoall")
+    with pytest.raises(ValueError, match="PHAGOMPI_TRANSFER = 'alltoall'"):
+        Grid((8, 8, 8), 0.8)

@@ -46,3 +46,13 @@ def test_four_ranks_as_a_2x2_pencil_agree_with_one_rank(tmp_path_factory):
             x, y = float(a[key]), float(b[key])
             assert abs(x - y) <= 1e-10 * max(1.0, abs(y)), (a["t"], key, x, y)
     assert float(four[-1]["overlap"]) > 0 and float(four[-1]["P"]) > 0
+
+
+@pytest.mark.mpi4
+@pytest.mark.mpi(min_size=4)
+def test_the_packed_transfer_on_a_2x2_pencil_moves_the_bytes_of_alltoallw():
+    """Both transposes of the 2x2 pencil (uneven blocks), both paths (direct and packed)."""
+    from test_grid import test_packed_transfer_moves_the_bytes_of_alltoallw as check
+
+    for collapse in (True, False):
+        check((20, 18, 14), "pencil", collapse, "float64")

@@ -109,11 +109,11 @@ def _stabilised_toy(g_gain, S):
     same equation); the coupling then needs Int u itself (its ``target``)."""
     grid, state, N, I0, lin = _toy(g_gain)
 
-    def NS(state, t):
+    def stabilised(state, t):
         n = N(state, t)
         c = n.coupling
         return Rhs([S * state[0]], c._replace(source=S * (c.excess + I0), target=I0))
-    return grid, state, NS, I0, [(lin[0][0], S)]
+    return grid, state, stabilised, I0, [(lin[0][0], S)]
 
 
 @pytest.mark.parametrize("scheme", ["paper", "etdrk2", "adaptive"])

@@ -12,6 +12,9 @@ and a process may change it between runs.
 * ``PHAGOMPI_PLANNER`` -- FFTW's planner effort for the grids that do not name one:
   ``FFTW_ESTIMATE`` (default: repeatable plans, what the bitwise tests assume) or
   ``FFTW_MEASURE`` / ``FFTW_PATIENT``, planned once and kept as wisdom in the cache.
+* ``PHAGOMPI_TRANSFER`` -- how a distributed transform redistributes between its stages:
+  ``packed`` (default: contiguous blocks by one ``Alltoallv``) or ``alltoallw`` (mpi4py-fft's
+  subarray datatypes); the same bytes either way.
 """
 
 from __future__ import annotations
@@ -44,3 +47,9 @@ def planner():
     """FFTW's planner effort for a grid that names none: ``$PHAGOMPI_PLANNER``, else
     ``FFTW_ESTIMATE`` (checked by the grid)."""
     return os.environ.get("PHAGOMPI_PLANNER", "FFTW_ESTIMATE")
+
+
+def transfer():
+    """The redistribution of the distributed transforms: ``$PHAGOMPI_TRANSFER``, else
+    ``packed`` (checked by :func:`phagompi.core.fft.transfer_method`)."""
+    return os.environ.get("PHAGOMPI_TRANSFER", "packed")

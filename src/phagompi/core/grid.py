@@ -214,8 +214,9 @@ class Grid:
 
     @property
     def transposes(self):
-        """The all-to-all exchanges between the stages of the transform plan (mpi4py-fft
-        ``Transfer`` objects, each with its ``comm``, ``forward`` and ``backward``; none on one
+        """The all-to-all exchanges between the stages of the transform plan (each with its
+        ``comm``, ``forward`` and ``backward``: :class:`~phagompi.core.fft.PackedTransfer` by
+        default, mpi4py-fft's ``Transfer`` with ``PHAGOMPI_TRANSFER=alltoallw``; none on one
         rank or on the GPU): what benchmarks/cluster/harness.py times."""
         return list(getattr(self._fft, "transfers", []))
 
