@@ -6,7 +6,7 @@ item 4):
     PYTHONPATH=src mpiexec -n 2 .venv/bin/python benchmarks/transfer_floor.py 128 256
 
 On one rank: the floor.  On several: the floor with mpi4py-fft's ``Alltoallw`` (``alltoallw``),
-with :class:`phagompi.core.fft.PackedTransfer` (``packed``, the default) and with no
+with :class:`phagompi.core.transfer.PackedTransfer` (``packed``, the default) and with no
 redistribution at all (``none``: each transfer replaced by a no-op, wrong results, the floor
 that free communication would give: what is left is the serial stages, the Grid's copies and
 scaling, and what two ranks computing at once cost each other)."""

@@ -9,7 +9,7 @@ one serial stage, as a run makes it; ``STAGED=1``: one stage per axis, the plan 
 padded grid) it times, median over
 REPEAT, a forward and a backward transform whole, each of their serial FFT stages alone and
 each redistribution alone: mpi4py-fft's ``Transfer`` (one ``Alltoallw`` with subarray
-datatypes) against the Grid's default, :class:`phagompi.core.fft.PackedTransfer` (contiguous
+datatypes) against the Grid's default, :class:`phagompi.core.transfer.PackedTransfer` (contiguous
 blocks by one ``Alltoallv``, ``packed``), and checks that both give the same array bit for bit
 (a redistribution only moves values: any difference is a bug, and every element is compared).  On one rank there is no redistribution: the row gives the serial stages only.
 
@@ -35,7 +35,8 @@ import time
 import numpy as np
 from mpi4py import MPI
 
-from phagompi.core.fft import PackedTransfer, make_pfft
+from phagompi.core.fft import make_pfft
+from phagompi.core.transfer import PackedTransfer
 
 REPEAT = int(os.environ.get("REPEAT", "9"))
 

@@ -237,7 +237,8 @@ def test_packed_transfer_moves_the_bytes_of_alltoallw(shape, decomposition, coll
     not written differs); once on the plan's arrays (sent from and received into directly where
     contiguous and aligned) and once on copies 16 bytes off the agreed offset (every block
     packed)."""
-    from phagompi.core.fft import PackedTransfer, make_pfft
+    from phagompi.core.fft import make_pfft
+    from phagompi.core.transfer import PackedTransfer
 
     comm = MPI.COMM_WORLD
     pfft = make_pfft(comm, shape, dtype, decomposition, "FFTW_ESTIMATE", None, collapse=collapse)
