@@ -274,18 +274,23 @@ def test_packed_transfer_moves_the_bytes_of_alltoallw(shape, decomposition, coll
 
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.parametrize("decomposition", ["pencil", "slab"])
-def test_the_grid_transforms_the_same_bits_with_either_transfer(decomposition, monkeypatch):
+@pytest.mark.parametrize("dealias", ["none", "3/2"])
+def test_the_grid_transforms_the_same_bits_with_either_transfer(decomposition, dealias,
+                                                                 monkeypatch):
     """The Grid's forward and backward transforms with PHAGOMPI_TRANSFER=packed (default) and
-    =alltoallw: the same bytes on every rank."""
-    rng = np.random.default_rng(3)
-    full = rng.standard_normal((20, 18, 14))
+    =alltoallw, unpadded and 3/2-padded: the same bytes on every rank."""
     out = {}
     for method in ("packed", "alltoallw"):
         monkeypatch.setenv("PHAGOMPI_TRANSFER", method)
-        g = Grid(full.shape, 0.8, decomposition=decomposition)
-        assert g._fft.transfer == method and len(g.transposes) >= 1
-        u_hat = g.forward(g.local_part(full))
+        g = Grid((20, 18, 14), 0.8, decomposition=decomposition, dealias=dealias)
+        engine = g._fft_pad if dealias == "3/2" else g._fft
+        assert engine.transfer == method and len(engine.transfers) >= 1
+        u = g.empty()
+        u[...] = np.random.default_rng(3 + g.rank).standard_normal(u.shape)
+        u_hat = g.forward(u.copy())
         out[method] = (u_hat.copy(), g.backward(u_hat.copy()).copy())
+        if method == "packed":      # the packed calls ran (not the Alltoallw they fall back to)
+            assert any(getattr(t, "last", None) is not None for t in engine.transfers)
         g.close()
     n = 0
     for x, y in zip(out["packed"], out["alltoallw"]):

@@ -157,6 +157,18 @@ def transfer_method():
     return method
 
 
+def plan_transfers(pfft, method):
+    """The redistributions between the stages of ``pfft``, first to last: mpi4py-fft's own
+    (``alltoallw``) or each wrapped in a :class:`PackedTransfer` that knows the stage arrays it
+    will move (``packed``)."""
+    if method != "packed":
+        return list(pfft.transfer)
+    st = pfft.xfftn
+    return [PackedTransfer(t, like=(st[i].fwd.output_array, st[i + 1].fwd.input_array,
+                                    st[i + 1].bck.output_array, st[i].bck.input_array))
+            for i, t in enumerate(pfft.transfer)]
+
+
 class FFTWEngine(_PFFTShapes):
     """An unpadded PFFT plan run without mpi4py-fft's copies (module docstring)."""
 
@@ -165,15 +177,8 @@ class FFTWEngine(_PFFTShapes):
     def __init__(self, pfft, transfer=None):
         self.pfft = pfft
         self.stages = list(pfft.xfftn)          # serial FFTs, first (real input) to last
-        method = transfer or transfer_method()
-        # the all-to-all between stages
-        self.transfers = [
-            PackedTransfer(t, like=(self.stages[i].fwd.output_array,
-                                    self.stages[i + 1].fwd.input_array,
-                                    self.stages[i + 1].bck.output_array,
-                                    self.stages[i].bck.input_array))
-            if method == "packed" else t for i, t in enumerate(pfft.transfer)]
-        self.transfer = method
+        self.transfer = transfer or transfer_method()
+        self.transfers = plan_transfers(pfft, self.transfer)   # the all-to-all between stages
         self.real_ref = self.stages[0].fwd.input_array
         self.spec_ref = self.stages[-1].fwd.output_array
         self._real_at, self._spec_at = self.real_ref.ctypes.data, self.spec_ref.ctypes.data
@@ -236,12 +241,25 @@ class FFTWEngine(_PFFTShapes):
 
 
 class PaddedEngine(_PFFTShapes):
-    """A 3/2-padded PFFT plan through mpi4py-fft's own calls (they truncate and pad)."""
+    """A 3/2-padded PFFT plan through mpi4py-fft's own calls (they truncate and pad), with
+    the redistributions of ``$PHAGOMPI_TRANSFER``: for ``packed`` the plan's forward and
+    backward are made again as mpi4py-fft makes them (``Transform`` of the serial stages, the
+    redistributions and the two pencils) with the :class:`PackedTransfer` calls."""
 
     name = "fftw-padded"
 
-    def __init__(self, pfft):
+    def __init__(self, pfft, transfer=None):
         self.pfft = pfft
+        self.transfer = transfer or transfer_method()
+        self.transfers = plan_transfers(pfft, self.transfer)
+        if self.transfer == "packed" and self.transfers:
+            from mpi4py_fft.mpifft import Transform  # noqa: PLC0415 (CPU path only)
+
+            stages, pencils = pfft.xfftn, pfft.pencil
+            pfft.forward = Transform([o.forward for o in stages],
+                                     [t.forward for t in self.transfers], pencils)
+            pfft.backward = Transform([o.backward for o in stages[::-1]],
+                                      [t.backward for t in self.transfers[::-1]], pencils[::-1])
 
     def empty(self, shape, dtype, zero=True):
         return (numpy.zeros if zero else numpy.empty)(shape, dtype=dtype)
