@@ -267,6 +267,32 @@ def test_the_estimate_counts_the_arrays_a_run_allocates(tmp_path, extra):
     assert 0.85 <= est / peak <= 1.15, (est, peak)
 
 
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.parametrize("extra", [[], ["numerics.dealias=3/2"], ["numerics.decomposition=slab"]])
+def test_the_estimate_counts_the_packing_buffers(extra, monkeypatch):
+    """On several ranks the default redistribution (PackedTransfer) allocates packing buffers
+    when it first runs: their bytes, summed over the plan's (and the padded plan's)
+    transfers after a forward and a backward transform, are within the estimate's term for
+    them (its worst case: both buffers in both directions) and at least a quarter of it; with
+    PHAGOMPI_TRANSFER=alltoallw there are none, and the estimate drops by that term."""
+    from phagompi.core.grid import Grid
+
+    scene = load_scene("demo", ["grid.n=[20,18,14]"] + extra)
+    ranks = MPI.COMM_WORLD.Get_size()
+    packed = mem.estimate_memory(scene, ranks)
+    monkeypatch.setenv("PHAGOMPI_TRANSFER", "alltoallw")
+    term = packed - mem.estimate_memory(scene, ranks)
+    monkeypatch.setenv("PHAGOMPI_TRANSFER", "packed")
+    n = scene["numerics"]
+    g = Grid(scene["grid"]["n"], 0.8, decomposition=n["decomposition"], dealias=n["dealias"])
+    g.backward(g.forward(g.zeros()))
+    held = sum(b.nbytes for e in (g._fft, g._fft_pad) if e is not None
+               for t in e.transfers for b in getattr(t, "_buffers", {}).values())
+    g.close()
+    held = MPI.COMM_WORLD.allreduce(held, op=MPI.MAX)
+    assert held > 0 and 0.25 * term <= held <= term, (held, term)
+
+
 # ---------------------------------------------------------------------------- 5, 8: the command line
 def test_cupy_missing_is_one_line_and_status_2(tmp_path):
     (tmp_path / "cupy").mkdir()

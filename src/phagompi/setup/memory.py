@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from phagompi import config
 from phagompi.core.errors import ResourceError
 from phagompi.core.timesteppers import SCHEMES
 from phagompi.physics.model import Body, Parameters, held_arrays
@@ -91,6 +92,26 @@ def array_counts(scene):
     return real, spectral, real_spectral
 
 
+def _packing(scene, ranks, ns, stages):
+    """Real items of the packing buffers of the default redistribution
+    (:class:`~phagompi.core.transfer.PackedTransfer`): per redistribution between stages that
+    moves data (its sub-communicator of p > 1 ranks) and each direction, a send and a receive
+    buffer (both where the ranks' arrays do not share an offset modulo 64 bytes; usually only
+    the strided side's), each holding the blocks of the p - 1 other ranks: (p - 1)/p of a
+    complex stage array (at most ``ns`` points)."""
+    if config.transfer() != "packed" or ranks == 1:
+        return 0
+    if scene["numerics"]["decomposition"] == "slab":
+        dims = [ranks, 1]
+    else:
+        from mpi4py import MPI  # noqa: PLC0415
+
+        dims = MPI.Compute_dims(ranks, 2)
+    sizes = [ranks] if stages == 2 else [d for d in dims if d > 1]
+    # (uneven blocks and each block's padding to 64 bytes: up to a quarter more)
+    return int(math.ceil(2 * 2 * 2 * ns * sum(min(1.0, 1.25 * (p - 1) / p) for p in sizes)))
+
+
 def estimate_memory(scene, ranks):
     """Bytes of arrays per rank (the largest rank) a run of ``scene`` on ``ranks`` ranks holds
     at its peak, FFT buffers included, libraries not (:data:`LIBRARY_BYTES`)."""
@@ -101,9 +122,10 @@ def estimate_memory(scene, ranks):
         fft = 2 * 2 * ns                # cuFFT: a new output per transform and its work area
     else:
         fft = nr + 2 * (2 * stages - 1) * ns      # FFTW: the plan's real array, complex stages
+        fft += _packing(scene, ranks, ns, stages)
     if scene["numerics"]["dealias"] == "3/2":     # the fields live on the padded grid
         pr, ps, pstages = local_sizes(scene, ranks, padded=True)
-        nr, fft = pr, fft + pr + 2 * (2 * pstages - 1) * ps
+        nr, fft = pr, fft + pr + 2 * (2 * pstages - 1) * ps + _packing(scene, ranks, ps, pstages)
     return itemsize * (nr * real + ns * (2 * spectral + real_spectral) + fft)
 
 
