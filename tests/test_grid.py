@@ -303,3 +303,19 @@ def test_a_bad_transfer_method_is_named(monkeypatch):
     monkeypatch.setenv("PHAGOMPI_TRANSFER", "alltoall")
     with pytest.raises(ValueError, match="PHAGOMPI_TRANSFER = 'alltoall'"):
         Grid((8, 8, 8), 0.8)
+
+
+@pytest.mark.parametrize("vendor, method", [("MPICH", "packed"), ("Open MPI", "alltoallw"),
+                                            ("Intel MPI", "packed")])
+def test_auto_takes_the_faster_transfer_measured_with_the_mpi_library(vendor, method,
+                                                                      monkeypatch):
+    """The default (auto): Open MPI's Alltoallw was the faster at 128^3 on 2 ranks here, MPICH's
+    the slower (docs/benchmarks.md, Transposes); set by hand, a method stays what it is."""
+    from phagompi.core.fft import transfer_method
+
+    monkeypatch.setattr(MPI, "get_vendor", lambda: (vendor, (1, 0, 0)))
+    monkeypatch.delenv("PHAGOMPI_TRANSFER", raising=False)
+    assert transfer_method() == method
+    for fixed in ("packed", "alltoallw"):
+        monkeypatch.setenv("PHAGOMPI_TRANSFER", fixed)
+        assert transfer_method() == fixed

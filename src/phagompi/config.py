@@ -13,8 +13,9 @@ and a process may change it between runs.
   ``FFTW_ESTIMATE`` (default: repeatable plans, what the bitwise tests assume) or
   ``FFTW_MEASURE`` / ``FFTW_PATIENT``, planned once and kept as wisdom in the cache.
 * ``PHAGOMPI_TRANSFER`` -- how a distributed transform redistributes between its stages:
-  ``packed`` (default: contiguous blocks by one ``Alltoallv``) or ``alltoallw`` (mpi4py-fft's
-  subarray datatypes); the same bytes either way.
+  ``packed`` (contiguous blocks by one ``Alltoallv``), ``alltoallw`` (mpi4py-fft's subarray
+  datatypes) or ``auto`` (default: ``alltoallw`` under Open MPI, else ``packed``); the same
+  bytes either way.
 """
 
 from __future__ import annotations
@@ -51,5 +52,5 @@ def planner():
 
 def transfer():
     """The redistribution of the distributed transforms: ``$PHAGOMPI_TRANSFER``, else
-    ``packed`` (checked by :func:`phagompi.core.fft.transfer_method`)."""
-    return os.environ.get("PHAGOMPI_TRANSFER", "packed")
+    ``auto`` (checked and resolved by :func:`phagompi.core.fft.transfer_method`)."""
+    return os.environ.get("PHAGOMPI_TRANSFER", "auto")

@@ -149,11 +149,17 @@ class _PFFTShapes:
 
 def transfer_method():
     """How the grid's transforms redistribute between stages: ``$PHAGOMPI_TRANSFER``,
-    ``packed`` (default, :class:`PackedTransfer`) or ``alltoallw`` (mpi4py-fft's own)."""
+    ``packed`` (:class:`PackedTransfer`), ``alltoallw`` (mpi4py-fft's own) or ``auto`` (the
+    default): the faster one measured with this MPI library, ``alltoallw`` under Open MPI,
+    ``packed`` under any other (MPICH here; docs/benchmarks.md, Transposes)."""
     method = config.transfer()
-    if method not in ("packed", "alltoallw"):
-        raise ValueError(f"PHAGOMPI_TRANSFER = {method!r}: allowed values are 'packed' "
-                         "(default) or 'alltoallw'")
+    if method not in ("auto", "packed", "alltoallw"):
+        raise ValueError(f"PHAGOMPI_TRANSFER = {method!r}: allowed values are 'auto' "
+                         "(default), 'packed' or 'alltoallw'")
+    if method == "auto":
+        from mpi4py import MPI  # noqa: PLC0415
+
+        method = "alltoallw" if MPI.get_vendor()[0] == "Open MPI" else "packed"
     return method
 
 

@@ -1,7 +1,7 @@
 """The redistribution between the stages of a distributed transform:
-:class:`PackedTransfer`, mpi4py-fft's ``Transfer`` done with contiguous blocks (the default of
-:class:`~phagompi.core.fft.FFTWEngine`; ``PHAGOMPI_TRANSFER=alltoallw`` keeps mpi4py-fft's
-own)."""
+:class:`PackedTransfer`, mpi4py-fft's ``Transfer`` done with contiguous blocks (what
+:class:`~phagompi.core.fft.FFTWEngine` uses under MPICH; ``PHAGOMPI_TRANSFER`` chooses, see
+:func:`~phagompi.core.fft.transfer_method`)."""
 
 from __future__ import annotations
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import math
 
-from phagompi import config
 from phagompi.core.errors import ResourceError
+from phagompi.core.fft import transfer_method
 from phagompi.core.timesteppers import SCHEMES
 from phagompi.physics.model import Body, Parameters, held_arrays
 from phagompi.setup import memory_probes
@@ -99,7 +99,7 @@ def _packing(scene, ranks, ns, stages):
     buffer (both where the ranks' arrays do not share an offset modulo 64 bytes; usually only
     the strided side's), each holding the blocks of the p - 1 other ranks: (p - 1)/p of a
     complex stage array (at most ``ns`` points)."""
-    if config.transfer() != "packed" or ranks == 1:
+    if transfer_method() != "packed" or ranks == 1:
         return 0
     if scene["numerics"]["decomposition"] == "slab":
         dims = [ranks, 1]
