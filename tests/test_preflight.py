@@ -274,7 +274,7 @@ def test_the_estimate_counts_the_packing_buffers(extra, monkeypatch):
     when it first runs: their bytes, summed over the plan's (and the padded plan's)
     transfers after a forward and a backward transform, are within the estimate's term for
     them (its worst case: both buffers in both directions; how many a plan needs depends on
-    where its arrays were allocated, 0.14-1.0 of the term seen); with
+    where its arrays were allocated: 0.14-0.8 of the term seen); with
     PHAGOMPI_TRANSFER=alltoallw there are none, and the estimate drops by that term."""
     from phagompi.core.grid import Grid
 
