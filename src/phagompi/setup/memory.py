@@ -28,18 +28,22 @@ def _split(count, parts):
     return -(-count // parts)
 
 
+def process_dims(scene, ranks):
+    """The plan's processor grid [p0, p1] on ``ranks`` ranks (slab: [ranks, 1])."""
+    from mpi4py import MPI  # noqa: PLC0415
+
+    if scene["numerics"]["decomposition"] == "slab" or ranks == 1:
+        return [ranks, 1]
+    return MPI.Compute_dims(ranks, 2)
+
+
 def local_sizes(scene, ranks, padded=False):
     """(largest local real block, largest local spectral block) in points on ``ranks`` ranks,
     of the grid or (``padded``) of its 3/2-padded twin, and the FFT stages of its plan."""
-    from mpi4py import MPI  # noqa: PLC0415
-
     n = list(scene["grid"]["n"])
     if padded:
         n = [int(math.ceil(1.5 * v)) for v in n]
-    if scene["numerics"]["decomposition"] == "slab" or ranks == 1:
-        dims = [ranks, 1]
-    else:
-        dims = MPI.Compute_dims(ranks, 2)
+    dims = process_dims(scene, ranks)
     spec = [n[0], n[1], n[2] // 2 + 1]
     nr = _split(n[0], dims[0]) * _split(n[1], dims[1]) * n[2]
     ns = spec[0] * _split(spec[1], dims[0]) * _split(spec[2], dims[1])
@@ -101,13 +105,7 @@ def _packing(scene, ranks, ns, stages):
     complex stage array (at most ``ns`` points)."""
     if transfer_method() != "packed" or ranks == 1:
         return 0
-    if scene["numerics"]["decomposition"] == "slab":
-        dims = [ranks, 1]
-    else:
-        from mpi4py import MPI  # noqa: PLC0415
-
-        dims = MPI.Compute_dims(ranks, 2)
-    sizes = [ranks] if stages == 2 else [d for d in dims if d > 1]
+    sizes = [ranks] if stages == 2 else [d for d in process_dims(scene, ranks) if d > 1]
     # (uneven blocks and each block's padding to 64 bytes: up to a quarter more)
     return int(math.ceil(2 * 2 * 2 * ns * sum(min(1.0, 1.25 * (p - 1) / p) for p in sizes)))
 
