@@ -241,6 +241,18 @@ class Grid:
         engine = self._fft_pad if (layout is self.physical and self._fft_pad is not None) else self._fft
         return engine.empty(layout.shape, self.real_dtype, zero)
 
+    def adopt(self, a):
+        """A copy of the local array ``a`` laid out as :meth:`empty` lays out its arrays
+        (transform-ready where the shape is planned, and each in its own cache slot:
+        :data:`~phagompi.core.fft.PAGE`): for a field made by array expressions that the
+        compiled loops then stream every right-hand side."""
+        if tuple(a.shape) == tuple(self.physical.shape) and a.dtype == self.real_dtype:
+            out = self.empty()
+        else:
+            out = self._fft.empty(a.shape, a.dtype, False)
+        out[...] = a
+        return out
+
     def zeros_spectral(self):
         """A zeroed local spectral array."""
         return self._fft.empty(self.spectral_local_shape, self.complex_dtype, True)

@@ -171,7 +171,7 @@ class PhagocytosisModel:
             mag2 = b.grad[0] ** 2 + b.grad[1] ** 2 + b.grad[2] ** 2
             eps = self.params.projector_eps * grid.max(xp.sqrt(mag2))
             inv = 1.0 / xp.sqrt(mag2 + eps * eps)
-            b.normal = tuple(gc * inv for gc in b.grad)
+            b.normal = tuple(xp.multiply(gc, inv, out=grid.empty()) for gc in b.grad)
 
     def add_body(self, body):
         """Add a body presented later (its appear_time); it joins at the next :meth:`activate`."""
@@ -189,6 +189,13 @@ class PhagocytosisModel:
         self.active = active
         setting = terms.Setting(self.params, self.evolve_actin, tuple(active))
         self.active_terms, bound, selected = terms.activate(setting)
+        # the fields the bindings make go into the grid's own arrays (each in its own cache
+        # slot: at 256^3 the fused loop ran 8x slower with them all at one page offset),
+        # one at a time; the bodies' normals are made there already (borrowed, not copied)
+        borrowed = {id(n) for b in active for n in (b.normal or ())}
+        for name, value in bound.items():
+            if getattr(value, "ndim", 0) == 3 and id(value) not in borrowed:
+                bound[name] = self.grid.adopt(value)
         sources = len(selected.get("actin_source", ()))
         pointwise = [n for n in self.active_terms if not terms.TERMS[n].spectral]
         self._rho_text = terms.rho_expression(
