@@ -28,12 +28,12 @@ transforms are not scaled.
 
 from __future__ import annotations
 
-import itertools
 import os
 
 import numpy
 
 from phagompi import config
+from phagompi.core.placement import aligned_like, staggered_empty
 from phagompi.core.transfer import ALIGN, PackedTransfer
 
 DECOMPOSITIONS = ("pencil", "slab")   # by name; two processor counts [p0, p1] also work
@@ -108,35 +108,6 @@ def save_wisdom(files):
             if fftlib[key].export_wisdom(bytearray(str(tmp), "utf-8")) == 1:
                 os.chmod(tmp, 0o600)
                 os.replace(tmp, p)
-
-
-#: bytes: the period of the cache sets.  Arrays that one loop streams together must not all
-#: start at one offset modulo it, or element i of each falls into the same set of the L1 and
-#: L2 caches and they evict each other.  A large array comes from its own mmap, page-aligned, so
-#: without care every one does: at 256^3 the fused loop of a right-hand side (18 arrays read,
-#: 5 written) took 830 ms with its arrays at offsets 16 and 32, and 103 ms with each at its own
-#: offset (docs/benchmarks.md, Step cost at 256^3).
-PAGE = 4096
-_SLOTS = PAGE // ALIGN
-_slot = itertools.count()
-
-
-def staggered_empty(shape, dtype, zero=False, address=0):
-    """A new C-contiguous numpy array at ``address`` modulo :data:`ALIGN` (FFTW's and the
-    packed transfers' rule for arrays that share a plan) and, modulo :data:`PAGE`, in the next
-    of its 64 slots (successive arrays spread over the cache sets; :data:`PAGE`)."""
-    dtype = numpy.dtype(dtype)
-    nbytes = int(numpy.prod(shape, dtype=numpy.int64)) * dtype.itemsize
-    raw = (numpy.zeros if zero else numpy.empty)(nbytes + PAGE, dtype=numpy.uint8)
-    want = address % ALIGN + ALIGN * ((next(_slot) * 37) % _SLOTS)   # 37: spread neighbours
-    shift = (want - raw.ctypes.data) % PAGE
-    return raw[shift:shift + nbytes].view(dtype).reshape(shape)
-
-
-def aligned_like(ref, zero=True):
-    """A new array of ``ref``'s shape and dtype at ``ref``'s address modulo :data:`ALIGN`, in
-    its own slot modulo :data:`PAGE` (:func:`staggered_empty`)."""
-    return staggered_empty(ref.shape, ref.dtype, zero, ref.ctypes.data)
 
 
 def _fits(a, ref, ref_address=None):

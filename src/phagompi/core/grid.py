@@ -17,8 +17,7 @@ that the operators and the physics are written as if serial:
 * global reductions through ``allreduce``.
 
 Spectral coefficients are normalised so that ``u_hat[0,0,0]`` is the mean of ``u``.
-Only :meth:`Grid.gather` ever assembles a whole field on one rank; it exists for small tests
-and diagnostics.
+Only :meth:`Grid.gather` assembles a whole field on one rank (for tests and diagnostics).
 """
 
 from __future__ import annotations
@@ -34,6 +33,7 @@ from phagompi.core import comm as _comm
 from phagompi.core.backend import Backend, get_backend, real_and_complex, set_threads
 from phagompi.core.kernels import jit
 from phagompi.core.fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
+from phagompi.core.placement import Recycler
 
 _LIVE = weakref.WeakSet()
 
@@ -163,6 +163,7 @@ class Grid:
         else:
             self.physical = self.real
         self._build_wavenumbers()
+        self._recycler = Recycler(self.empty_spectral) if self.backend.name == "numpy" else None
         self._release = weakref.finalize(self, _destroy_engines, self._fft, self._fft_pad)
         _LIVE.add(self)
 
@@ -242,16 +243,18 @@ class Grid:
         return engine.empty(layout.shape, self.real_dtype, zero)
 
     def adopt(self, a):
-        """A copy of the local array ``a`` laid out as :meth:`empty` lays out its arrays
-        (transform-ready where the shape is planned, and each in its own cache slot:
-        :data:`~phagompi.core.fft.PAGE`): for a field made by array expressions that the
-        compiled loops then stream every right-hand side."""
-        if tuple(a.shape) == tuple(self.physical.shape) and a.dtype == self.real_dtype:
-            out = self.empty()
-        else:
-            out = self._fft.empty(a.shape, a.dtype, False)
+        """A copy of the local array ``a`` laid out as :meth:`empty` lays out its arrays (each
+        in its own cache slot, :mod:`.placement`): for a field that loops stream every step."""
+        plain = tuple(a.shape) == tuple(self.physical.shape) and a.dtype == self.real_dtype
+        out = self.empty() if plain else self._fft.empty(a.shape, a.dtype, False)
         out[...] = a
         return out
+
+    def recycled_spectral(self):
+        """An uninitialised spectral array, one made before that nothing else references
+        where there is one (:class:`~phagompi.core.placement.Recycler`): for the arrays a step
+        makes and drops, so that large ones are not mapped and zeroed anew each time."""
+        return self.empty_spectral() if self._recycler is None else self._recycler.take()
 
     def zeros_spectral(self):
         """A zeroed local spectral array."""

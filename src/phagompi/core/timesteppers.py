@@ -304,9 +304,9 @@ class ETDRK2(Integrator):
             v = {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}
             if c0 is not None and i == c0.index:
                 v.update(gs=c0.gain * e_star, w0=c0.w)
-                a.append(ev(self.STAGE_COUPLED, v))
+                a.append(ev(self.STAGE_COUPLED, v, out=self.grid.recycled_spectral()))
             else:
-                a.append(ev(self.STAGE, v))
+                a.append(ev(self.STAGE, v, out=self.grid.recycled_spectral()))
         n1 = as_rhs(nonlinear(a, t + dt))
         scalars = None
         if c0 is not None:
@@ -370,7 +370,8 @@ class AdaptiveETDRK2(ETDRK2):
             # each E_i before its corrector overwrites n1i: one difference alive at a time
             for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1)):
                 text, v = self._correct_vars(i, ai, n0i, n1i, sc)
-                yield ev(self.ERROR if text is self.CORRECT else self.ERROR_COUPLED, v)
+                yield ev(self.ERROR if text is self.CORRECT else self.ERROR_COUPLED, v,
+                         out=self.grid.recycled_spectral())
                 new.append(ev(text, v, out=n1i))
 
         pending = differences()

@@ -299,7 +299,8 @@ class PhagocytosisModel:
         for i, a in enumerate(targets[:4]):
             self.grid.forward(a, out[i], overwrite_input=True)
         if self.implicit_constraint:
-            return self.grid.forward(targets[4], overwrite_input=True)
+            return self.grid.forward(targets[4], self.grid.recycled_spectral(),
+                                     overwrite_input=True)
         return None
 
     def nonlinear(self, state, t):
@@ -312,7 +313,7 @@ class PhagocytosisModel:
         rho, grad_rho, p = self.fields(state, self._work)
         scratch = self._work.scratch
         v = self._variables
-        out = [g.empty_spectral() for _ in state]
+        out = [g.recycled_spectral() for _ in state]   # arrays of earlier steps, where free
         # delta = 1/2 with the implicit constraint: the rest goes to the integrator as the
         # Coupling, with w = rho (1 - rho) (from the fused loop, or a pass of its own first)
         v["delta"] = 0.5 if self.implicit_constraint else self.volume_constraint(rho)
@@ -320,7 +321,7 @@ class PhagocytosisModel:
         if w_hat is False:
             if self.implicit_constraint:    # before rho's array is reused
                 w_hat = g.forward(g.backend.evaluate(terms.DOUBLE_WELL_WEIGHT, v, out=scratch),
-                                  overwrite_input=True)
+                                  g.recycled_spectral(), overwrite_input=True)
             self._separate_passes(state, grad_rho, scratch, out)
         coupling = None
         if self.implicit_constraint:
