@@ -1,6 +1,6 @@
 """Where the grid's CPU arrays live in memory (numpy arrays only; CuPy keeps its own pool).
 
-Two rules, both measured at 256^3 on one rank (docs/benchmarks.md, Step cost at 256^3), and
+Two rules, both measured at 256^3 on one rank (docs/benchmarks.md, "Item 1 at 256^3"), and
 neither changes a single number of a run: they move arrays, not arithmetic.
 
 * **Each array in its own cache slot** (:func:`staggered_empty`).  Arrays that one loop
@@ -68,10 +68,11 @@ def _counting_works():
     held = [staggered_empty((4,), numpy.complex128)]
     for a in held:
         free = _unreferenced(a)
-    extra, view = held[0], held[0].real
+    extra = held[0]
     for a in held:
         seen_extra = not _unreferenced(a)
     del extra
+    view = held[0].real
     for a in held:
         seen_view = not _unreferenced(a)
     del view
