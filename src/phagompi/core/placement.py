@@ -12,8 +12,8 @@ neither changes a single number of a run: they move arrays, not arithmetic.
 * **A large array is handed out again rather than made anew** (:class:`Recycler`).  Every
   right-hand side and every step produces new spectral arrays; above glibc's mmap threshold
   (32 MB at most) each one is a fresh mapping whose pages the kernel faults in and zeroes on
-  first touch (10 ms per 135 MB array on this machine, and 150 ms where the virtual machine's
-  host had taken the pages back).  The recycler keeps the arrays it made and gives one out
+  first touch (10 ms per 135 MB array on this machine, and 150 ms in a process holding 9.5 GB:
+  pages the virtual machine's host had taken back, by our reading, not tested).  The recycler keeps the arrays it made and gives one out
   again once nothing else references it (reference counts: the array itself and its owner,
   so that a view of it also keeps it).
 """
