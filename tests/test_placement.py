@@ -97,3 +97,26 @@ def test_the_model_streams_only_arrays_in_their_own_slots():
     for a in arrays:
         assert a.base is not None and a.base.nbytes == a.nbytes + PAGE
     assert len({a.ctypes.data % PAGE for a in arrays}) == len(arrays)
+
+
+def test_a_dropped_grid_is_freed_at_once_not_by_the_collector():
+    """The recycler must not close a reference cycle through the grid: a grid in a cycle is
+    freed by the garbage collector, at a different moment on each rank, and its plans'
+    communicators with it (a 4-rank suite hung with one rank in MPI_Comm_free inside a
+    collection).  Would fail with the recycler made from the bound method grid.empty_spectral."""
+    import gc
+    import weakref
+
+    from phagompi.core.grid import Grid
+
+    gc.collect()
+    gc.disable()
+    try:
+        g = Grid(16, 1.0)
+        a = g.recycled_spectral()
+        del a
+        alive = weakref.ref(g)
+        del g
+        assert alive() is None
+    finally:
+        gc.enable()

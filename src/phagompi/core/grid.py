@@ -23,6 +23,7 @@ Only :meth:`Grid.gather` assembles a whole field on one rank (for tests and diag
 from __future__ import annotations
 
 import atexit
+import functools
 import weakref
 from dataclasses import dataclass
 
@@ -163,7 +164,9 @@ class Grid:
         else:
             self.physical = self.real
         self._build_wavenumbers()
-        self._recycler = Recycler(self.empty_spectral) if self.backend.name == "numpy" else None
+        make = functools.partial(self._fft.empty, self.spectral_local_shape, self.complex_dtype,
+                                 False)   # not a bound method: no cycle (test_placement.py)
+        self._recycler = Recycler(make) if self.backend.name == "numpy" else None
         self._release = weakref.finalize(self, _destroy_engines, self._fft, self._fft_pad)
         _LIVE.add(self)
 
@@ -243,17 +246,15 @@ class Grid:
         return engine.empty(layout.shape, self.real_dtype, zero)
 
     def adopt(self, a):
-        """A copy of the local array ``a`` laid out as :meth:`empty` lays out its arrays (each
-        in its own cache slot, :mod:`.placement`): for a field that loops stream every step."""
+        """``a`` copied into an array laid out as :meth:`empty`'s (own cache slot, placement)."""
         plain = tuple(a.shape) == tuple(self.physical.shape) and a.dtype == self.real_dtype
         out = self.empty() if plain else self._fft.empty(a.shape, a.dtype, False)
         out[...] = a
         return out
 
     def recycled_spectral(self):
-        """An uninitialised spectral array, one made before that nothing else references
-        where there is one (:class:`~phagompi.core.placement.Recycler`): for the arrays a step
-        makes and drops, so that large ones are not mapped and zeroed anew each time."""
+        """An uninitialised spectral array, one made before that nothing else references where
+        there is one (:class:`~phagompi.core.placement.Recycler`): for the arrays a step drops."""
         return self.empty_spectral() if self._recycler is None else self._recycler.take()
 
     def zeros_spectral(self):
