@@ -307,4 +307,5 @@ def test_a_static_field_cache_that_cannot_be_written_costs_only_a_log_line(tmp_p
     with caplog.at_level("WARNING", logger="phagompi.static_cache"):
         problem = build_module.build(_small_demo())
     assert "not written" in caplog.text and "No space left" in caplog.text
-    assert problem.model.bodies[0].Phi.max() > 0.5
+    # the global maximum: on 4 ranks a rank's block may hold no point inside the bead
+    assert problem.grid.max(problem.model.bodies[0].Phi) > 0.5
