@@ -128,3 +128,85 @@ def test_single_precision_loops_stay_single_and_match_numexpr(expr, tmp_path, mo
     scale = np.max(np.abs(exact))
     assert np.max(np.abs(got - exact)) < 1e-5 * scale       # single-precision round-off
     assert np.max(np.abs(got - ref)) < 1e-5 * scale
+
+
+def _bytes_differ(a, b):
+    return int(np.count_nonzero(a.view(np.uint8) != b.view(np.uint8)))
+
+
+def test_values_and_gradient_is_the_copy_and_numpys_products_byte_for_byte(tmp_path, monkeypatch):
+    """One loop writes u and i k_j u (Operators.values_and_gradient); numpy's copy and complex
+    multiplies give every byte the same, with signed zeros, infinities, nan and the zeroed
+    Nyquist factors among the inputs (where a different formula or an FMA would show); float32
+    and mismatched shapes are refused and leave the outputs untouched."""
+    monkeypatch.setenv("PHAGOMPI_CACHE", str(tmp_path))
+    rng = np.random.default_rng(5)
+    shape = (12, 10, 7)
+    u = rng.normal(size=shape) + 1j * rng.normal(size=shape)
+    u.flat[:6] = [-0.0, complex(-0.0, 0.0), np.inf, complex(1, -np.inf), np.nan, complex(-0.0, 3)]
+    k = [rng.normal(size=n) for n in shape]
+    for kk in k:
+        kk[-1] = 0.0                                     # a zeroed Nyquist factor on each axis
+    k[0][1] = -0.0
+    ik = tuple(1j * kk.reshape([-1 if a == ax else 1 for a in range(3)]) for ax, kk in enumerate(k))
+    outs = [np.full(shape, np.nan + 0j) for _ in range(4)]
+    assert jit.values_and_gradient(u, ik, outs)
+    with np.errstate(invalid="ignore"):            # inf * 0: the nan both must give
+        want = [u.copy()] + [np.multiply(f, u) for f in ik]
+    compared = sum(w.size for w in want)
+    assert compared == 4 * u.size and sum(_bytes_differ(o, w) for o, w in zip(outs, want)) == 0
+    small = [np.zeros(shape, np.complex64) for _ in range(4)]
+    assert not jit.values_and_gradient(u.astype(np.complex64), tuple(f.astype(np.complex64) for f in ik), small)
+    assert all(not s.any() for s in small)
+    assert not jit.values_and_gradient(u, ik, [np.zeros((12, 10, 6), complex)] * 4)
+
+
+def test_the_model_fields_in_one_pass_are_the_plain_ones_byte_for_byte(monkeypatch):
+    """The model's physical rho and grad rho through values_and_gradient (numba engine) and
+    through a backward transform of a copy and Operators.gradient (numexpr engine): every byte
+    the same, on the demo's initial state."""
+    from phagompi.setup.build import build
+    from phagompi.setup.scene import load_scene
+
+    done, real = [], jit.values_and_gradient
+    monkeypatch.setattr(jit, "values_and_gradient", lambda *a: done.append(real(*a)) or done[-1])
+
+    def fields():
+        pr = build(load_scene("demo", []))
+        state = [s.copy() for s in pr.state]
+        rho, grad, _ = pr.model.fields(state)
+        assert all(np.array_equal(s, t) for s, t in zip(state, pr.state))    # input kept
+        return pr.grid.backend.engine, [rho.copy()] + [g.copy() for g in grad]
+
+    engine, fused = fields()
+    assert done == [True]                               # the one-pass loop made these
+    monkeypatch.setenv("PHAGOMPI_JIT", "0")
+    plain_engine, plain = fields()
+    assert (engine, plain_engine) == ("numba", "numexpr") and done == [True]
+    assert sum(_bytes_differ(a, b) for a, b in zip(fused, plain)) == 0
+    assert np.abs(fused[1]).max() > 0.1                 # a gradient that is not zero
+
+
+@pytest.mark.parametrize("expr,each,shared", [
+    (ETDRK2.STAGE, ("u", "nu"), ("e", "phi1", "dt")),
+    (ETDRK2.CORRECT, ("ai", "n1i", "n0i"), ("phi2", "dt")),
+])
+def test_updates_of_several_components_in_one_pass_are_each_ones_bits(expr, each, shared,
+                                                                     tmp_path, monkeypatch):
+    """Backend.evaluate_each (one compiled loop over three components that share their factors,
+    the integrators' p updates) against evaluate per component: every byte the same, also
+    written over one of its inputs; and it was one loop (the backend made one)."""
+    monkeypatch.setenv("PHAGOMPI_CACHE", str(tmp_path))
+    rng = np.random.default_rng(11)
+    be = get_backend("numpy")
+    assert be.engine == "numba"
+    cplx = lambda: rng.normal(size=(12, 12, 7)) + 1j * rng.normal(size=(12, 12, 7))  # noqa: E731
+    sh = {n: (0.37 if n == "dt" else rng.random((12, 12, 7))) for n in shared}
+    per = [{n: cplx() for n in each} for _ in range(3)]
+    want = [be.evaluate(expr, {**sh, **e}, out=np.empty((12, 12, 7), complex)) for e in per]
+    got = be.evaluate_each(expr, sh, per, [np.empty((12, 12, 7), complex) for _ in per])
+    assert sum(int(np.count_nonzero(a.view(np.uint8) != b.view(np.uint8)))
+               for a, b in zip(got, want)) == 0
+    assert len(be._loops) == 1
+    inplace = be.evaluate_each(expr, sh, per, [e[each[0]] for e in per])   # over an input
+    assert all(np.array_equal(a.view(np.uint8), b.view(np.uint8)) for a, b in zip(inplace, want))

@@ -226,8 +226,14 @@ def test_the_memory_limit_is_the_nodes_available_memory(monkeypatch):
         mem.check_memory(scene, MPI.COMM_WORLD)
 
 
-def test_float32_halves_the_estimate_and_ranks_share_it():
+def test_float32_halves_the_estimate_and_ranks_share_it(monkeypatch):
+    """The same arrays at half the bytes, except the four spectral arrays that only the
+    double-precision compiled loops hold (Operators.values_and_gradient)."""
     s64, s32 = load_scene("sphere"), load_scene("sphere", ["numerics.dtype=float32"])
+    if mem.jit.enabled():
+        assert mem.array_counts(s64)[1] - mem.array_counts(s32)[1] == 4
+    monkeypatch.setattr(mem.jit, "enabled", lambda: False)
+    assert mem.array_counts(s64) == mem.array_counts(s32)
     assert mem.estimate_memory(s32, 1) == pytest.approx(0.5 * mem.estimate_memory(s64, 1))
     assert mem.estimate_memory(s64, 4) < 0.3 * mem.estimate_memory(s64, 1)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import re
 from dataclasses import dataclass, field
 from types import ModuleType
 
@@ -89,6 +90,7 @@ class Backend:
     name: str
     xp: ModuleType
     _kernels: dict = field(default_factory=dict, compare=False, repr=False)
+    _loops: dict = field(default_factory=dict, compare=False, repr=False)   # evaluate_each's
     engine: str = ""
     why: str = ""           # why not a better engine ("" where none was passed over)
 
@@ -140,6 +142,29 @@ class Backend:
             return result
         out[...] = result
         return out
+
+    def evaluate_each(self, expr, shared, each, outs):
+        """``outs[k] = expr`` with the variables ``shared`` and ``each[k]`` (dicts; the same
+        names in every ``each[k]``), for every k: with compiled loops one pass over all of
+        them (:class:`jit.FusedLoop`, the per-k names suffixed), so the shared arrays are read
+        once instead of once per k, each element computed as :meth:`evaluate` computes it (the
+        same bits: ``tests/test_jit.py``); otherwise, or where the loop does not apply, one
+        :meth:`evaluate` per k.  Returns ``outs``."""
+        if self.engine == "numba" and len(each) > 1:
+            names = sorted(each[0])
+            key = ("each", expr, tuple(names), len(each))
+            loop = self._loops.get(key)
+            if loop is None:
+                texts = [_suffixed(expr, names, k) for k in range(len(each))]
+                loop = self._loops[key] = jit.FusedLoop((), texts)
+            v = dict(shared)
+            for k, e in enumerate(each):
+                v.update((f"{n}_{k}", a) for n, a in e.items())
+            if loop(v, outs):
+                return outs
+        for e, o in zip(each, outs):
+            self.evaluate(expr, {**shared, **e}, out=o)
+        return outs
 
     @property
     def kernels_compiled(self):
@@ -235,3 +260,9 @@ def set_threads(n):
     """Threads for the fused element-wise kernels on the CPU (default 1 per rank)."""
     if _numexpr is not None:
         _numexpr.set_num_threads(int(n))
+
+
+def _suffixed(expr, names, k):
+    """``expr`` with each of ``names`` renamed ``name_k`` (whole words)."""
+    pattern = re.compile(r"\b(" + "|".join(re.escape(n) for n in names) + r")\b")
+    return pattern.sub(lambda m: f"{m.group(1)}_{k}", expr)

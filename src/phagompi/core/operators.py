@@ -13,6 +13,8 @@ module, so they run unchanged on every backend and every decomposition.  Convent
 
 from __future__ import annotations
 
+from phagompi.core.kernels import jit
+
 
 class Operators:
     """Gradient, divergence, Laplacian and implicit solves for one grid."""
@@ -56,6 +58,28 @@ class Operators:
             self.xp.multiply(ik, u_hat, out=scratch)
             g.backward(scratch, o, overwrite_input=True)
         return out
+
+    def values_and_gradient(self, u_hat, out, grad_out):
+        """u and grad u on the physical layout, into ``out`` and the three ``grad_out``.
+
+        With compiled loops (engine numba, complex128) the copy of ``u_hat`` that the
+        complex-to-real transform consumes and the three i k_j u_hat are made in one pass
+        (:func:`phagompi.core.kernels.jit.values_and_gradient`) into four held spectral arrays,
+        then transformed: the same bits as :meth:`gradient` and a backward transform of a copy,
+        three memory passes fewer.  Otherwise those, one by one."""
+        g = self.grid
+        held = self._four_scratch() if g.backend.engine == "numba" else None
+        if held is not None and jit.values_and_gradient(u_hat, self.ik, held):
+            g.backward(held[0], out, overwrite_input=True)
+            for h, o in zip(held[1:], grad_out):
+                g.backward(h, o, overwrite_input=True)
+            return out, tuple(grad_out)
+        return g.backward(u_hat, out), self.gradient(u_hat, out=grad_out)
+
+    def _four_scratch(self):
+        if getattr(self, "_four", None) is None:
+            self._four = tuple(self.grid.empty_spectral() for _ in range(4))
+        return self._four
 
     def _spectral_scratch(self):
         if getattr(self, "_scratch", None) is None:

@@ -230,6 +230,16 @@ class Integrator:
     def factors(self, i):
         return self._factors[self.linear[i]]
 
+    def groups(self, skip=None):
+        """The components' indices grouped by linear coefficient (so by factors), ``skip``
+        left out: each group's updates run as one pass (``Backend.evaluate_each``) that reads
+        the shared factors once."""
+        out = {}
+        for i, coef in enumerate(self.linear):
+            if i != skip:
+                out.setdefault(coef, []).append(i)
+        return list(out.values())
+
     def step(self, state, t, nonlinear, dt=None):
         """One step from ``state`` at ``t`` (of ``dt``, default ``dt_next``): a StepResult."""
         if dt is not None and float(dt) != self.dt:
@@ -298,15 +308,21 @@ class ETDRK2(Integrator):
         c0 = n0.coupling
         if c0 is not None:
             e_star = self.solve_excess(c0)
-        a = []
-        for i, (u, nu) in enumerate(zip(state, n0.arrays)):
+        a = [None] * len(state)
+        if c0 is not None:
+            i = c0.index
             e, phi1, _ = self.factors(i)
-            v = {"e": e, "u": u, "dt": dt, "phi1": phi1, "nu": nu}
-            if c0 is not None and i == c0.index:
-                v.update(gs=c0.gain * e_star, w0=c0.w)
-                a.append(ev(self.STAGE_COUPLED, v, out=self.grid.recycled_spectral()))
-            else:
-                a.append(ev(self.STAGE, v, out=self.grid.recycled_spectral()))
+            v = {"e": e, "u": state[i], "dt": dt, "phi1": phi1, "nu": n0.arrays[i],
+                 "gs": c0.gain * e_star, "w0": c0.w}
+            a[i] = ev(self.STAGE_COUPLED, v, out=self.grid.recycled_spectral())
+        for group in self.groups(None if c0 is None else c0.index):
+            e, phi1, _ = self.factors(group[0])
+            a_group = [self.grid.recycled_spectral() for _ in group]
+            self.grid.backend.evaluate_each(
+                self.STAGE, {"e": e, "dt": dt, "phi1": phi1},
+                [{"u": state[i], "nu": n0.arrays[i]} for i in group], a_group)
+            for i, ai in zip(group, a_group):
+                a[i] = ai
         n1 = as_rhs(nonlinear(a, t + dt))
         scalars = None
         if c0 is not None:
@@ -331,7 +347,14 @@ class ETDRK2(Integrator):
 
     def _advance(self, state, t, nonlinear):
         a, n0, n1, sc = self._stages(state, t, nonlinear)
-        return [self._correct(i, ai, n0i, n1i, sc) for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1))]
+        coupled = None if sc is None else sc["index"]
+        if coupled is not None:
+            self._correct(coupled, a[coupled], n0[coupled], n1[coupled], sc)
+        for group in self.groups(coupled):     # the corrector written over N(a)
+            self.grid.backend.evaluate_each(
+                self.CORRECT, {"dt": self.dt, "phi2": self.factors(group[0])[2]},
+                [{"ai": a[i], "n1i": n1[i], "n0i": n0[i]} for i in group], [n1[i] for i in group])
+        return list(n1)
 
 
 class AdaptiveETDRK2(ETDRK2):

@@ -191,11 +191,16 @@ class PhagocytosisModel:
         self.active_terms, bound, selected = terms.activate(setting)
         # the fields the bindings make go into the grid's own arrays (each in its own cache
         # slot: at 256^3 the fused loop ran 8x slower with them all at one page offset),
-        # one at a time; the bodies' normals are made there already (borrowed, not copied)
+        # one at a time; the bodies' normals are made there already (borrowed, not copied);
+        # a field bound to two names (one source's beta Psi and the sum) stays one array
         borrowed = {id(n) for b in active for n in (b.normal or ())}
+        values, adopted = list(bound.values()), {}
         for name, value in bound.items():
             if getattr(value, "ndim", 0) == 3 and id(value) not in borrowed:
-                bound[name] = self.grid.adopt(value)
+                if id(value) not in adopted:
+                    adopted[id(value)] = self.grid.adopt(value)
+                bound[name] = adopted[id(value)]
+        del values
         sources = len(selected.get("actin_source", ()))
         pointwise = [n for n in self.active_terms if not terms.TERMS[n].spectral]
         self._rho_text = terms.rho_expression(
@@ -277,8 +282,7 @@ class PhagocytosisModel:
         g = self.grid
         if work is None:
             work = WorkArrays(g, self.evolve_actin, 0)
-        rho = g.backward(state[0], work.rho)
-        grad_rho = self.ops.gradient(state[0], out=work.grad)
+        rho, grad_rho = self.ops.values_and_gradient(state[0], work.rho, work.grad)
         p = ([g.backward(s, b) for s, b in zip(state[1:4], work.p)]
              if self.evolve_actin else None)
         return rho, grad_rho, p

@@ -238,12 +238,15 @@ ACTIN_SOURCE = Term(
     bind=lambda bs: _source_values(bs))
 
 def _source_values(bodies):
-    """beta_b Psi_b and the normal n_b of each source, and the sum of the beta_b Psi_b."""
+    """beta_b Psi_b and the normal n_b of each source, and the sum of the beta_b Psi_b (with one
+    source the same array as its beta_b Psi_b)."""
     v = {}
     for k, b in enumerate(bodies):
         v[f"betaPsi{k}"] = b.beta * b.Psi
         v.update(zip((f"n{k}x", f"n{k}y", f"n{k}z"), b.normal))
-    v["betaPsi"] = sum(v[f"betaPsi{k}"] for k in range(len(bodies)))
+    # one source: its own array (the same values; one array fewer for the fused loop to read)
+    v["betaPsi"] = (v["betaPsi0"] if len(bodies) == 1
+                    else sum(v[f"betaPsi{k}"] for k in range(len(bodies))))
     return v
 
 

@@ -13,6 +13,7 @@ import math
 
 from phagompi.core.errors import ResourceError
 from phagompi.core.fft import transfer_method
+from phagompi.core.kernels import jit
 from phagompi.core.timesteppers import SCHEMES
 from phagompi.physics.model import Body, Parameters, held_arrays
 from phagompi.setup import memory_probes
@@ -88,6 +89,9 @@ def array_counts(scene):
         stages, factors = max(stages, ref[0]), max(factors, ref[1])
     nf = 4 if actin else 1
     spectral = stages * nf + 1                              # state, stages; the operators' scratch
+    if (scene["numerics"]["backend"] == "numpy" and scene["numerics"]["dtype"] == "float64"
+            and jit.enabled()):
+        spectral += 4         # Operators.values_and_gradient's copy and products, held
     # + the index (intp) of a tabulating scheme's k^2 table, and the adaptive error's two
     # arrays of squares (Grid.spectral_sum_squares)
     cls = SCHEMES[scene["time"]["scheme"]]

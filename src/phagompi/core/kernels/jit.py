@@ -302,6 +302,55 @@ def weighted_sum_squares(u, w):
         return None
 
 
+VALUES_AND_GRADIENT = """import numba
+
+
+# c = u and g_j = (i k_j) u, each product as numpy's complex multiply, one read of u
+@numba.njit(cache=True, nogil=True)
+def kernel(u, ikx, iky, ikz, c, gx, gy, gz):
+    for i in range(u.shape[0]):
+        a = ikx[i]
+        for j in range(u.shape[1]):
+            b = iky[j]
+            for k in range(u.shape[2]):
+                v = u[i, j, k]
+                c[i, j, k] = v
+                gx[i, j, k] = a * v
+                gy[i, j, k] = b * v
+                gz[i, j, k] = ikz[k] * v
+"""
+
+
+def values_and_gradient(u, ik, outs):
+    """``outs = (u, i kx u, i ky u, i kz u)`` in one compiled loop that reads ``u`` once (a
+    copy and the three products of a spectral gradient: three passes fewer than copy and
+    products one by one, the same bits: ``tests/test_jit.py``); ``ik`` the three broadcastable
+    factors (shapes ``(n0, 1, 1)``, ``(1, n1, 1)``, ``(1, 1, n2)``).  False where it does not
+    apply (not complex128, not C-contiguous 3D, other shapes) or fails; then nothing was
+    written and the caller does the passes one by one."""
+    shape = u.shape
+    if (u.dtype != numpy.complex128 or u.ndim != 3 or not u.flags.c_contiguous
+            or any(o.shape != shape or o.dtype != u.dtype or not o.flags.c_contiguous
+                   for o in outs)
+            or [f.dtype for f in ik] != [u.dtype] * 3
+            or [f.size for f in ik] != list(shape)
+            or any(f.shape[a] != shape[a] for a, f in enumerate(ik))):
+        return False
+    key = ("values_and_gradient",)
+    if key in _failed:
+        return False
+    try:
+        if key not in _kernels:
+            _kernels[key] = _compile(VALUES_AND_GRADIENT)
+        _kernels[key](u, *(f.reshape(-1) for f in ik), *outs)
+        return True
+    except Exception as exc:  # as in evaluate: the caller's numpy does the work
+        _failed[key] = f"{type(exc).__name__}: {exc}"
+        log.warning("kernels: the values-and-gradient loop failed (%s); separate passes "
+                    "instead", _failed[key])
+        return False
+
+
 def _compile(text):
     """Write ``text`` to the kernel cache where its file is missing or differs, and return the
     ``kernel`` of ``text`` itself, compiled from it (the file is only numba's cache key)."""
