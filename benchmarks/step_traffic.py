@@ -6,9 +6,9 @@ The sphere scene at N^3 (bench's), `etdrk2`, 1 rank.  Each pass that a right-han
 step makes besides the transforms is run alone on the step's own arrays, REPEAT times (default
 5; the minimum is kept), with the bytes it must read and write (each distinct array once; a
 cache line that the processor reads before writing it is not counted): the fused loop of
-every term, the copies before the backward transforms of state arrays (FFTW's
-complex-to-real destroys its input), the three i k rho_hat of the gradient, ETDRK2's
-predictor and corrector of each component, and the finite check.  Then a plain copy of a
+every term, rho's copy (FFTW's complex-to-real destroys its input) and its three i k rho_hat
+in one pass, the copies of p before their backward transforms, ETDRK2's predictor and
+corrector (rho's, and the three p components' in one pass each), and the finite check.  Then a plain copy of a
 spectral array, the machine's rate for a pass that moves the same bytes.  Printed per
 right-hand side (a step's passes halved), with the FFT floor of bench's time_steps.
 """
@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from phagompi.core.kernels import jit
 from phagompi.core.timesteppers import make_integrator
 from phagompi.runs.bench import count_transforms, sphere_scene, transform_floor
 from phagompi.setup.build import build
@@ -58,26 +59,33 @@ rows.append(("fused loop of every term", t, (reads + len(targets)) * P))
 spec = g.empty_spectral()
 t = best(lambda: np.copyto(spec, st[0]))
 copy_rate = 2 * C / (t / 1e3)              # read + write
-rows.append(("4 copies before backward transforms", 4 * t, 4 * 2 * C))
-scratch = g.empty_spectral()
-ik = m.ops.ik
-t = best(lambda: [np.multiply(k, st[0], out=scratch) for k in ik])
-rows.append(("3 products i k rho_hat", t, 3 * 2 * C))
+four = m.ops._four_scratch()
+t = best(lambda: jit.values_and_gradient(st[0], m.ops.ik, four))
+rows.append(("rho's copy and its 3 products i k rho_hat, one pass", t, 5 * C))
+rows.append(("3 copies before the backward transforms of p", 3 * best(lambda: np.copyto(spec, st[1])),
+             3 * 2 * C))
 
-ev = g.backend.evaluate
+be = g.backend
 n0 = [s.copy() for s in st]
 a = [g.empty_spectral() for _ in st]
-pred, corr = 0.0, 0.0
-for i in range(1, len(st)):                # the uncoupled components (p); rho's is alike
-    e, phi1, phi2 = integ.factors(i)
-    vp = {"e": e, "u": st[i], "dt": 1e-3, "phi1": phi1, "nu": n0[i]}
-    pred += best(lambda: ev(integ.STAGE, vp, out=a[i]))
-    out = n0[i].copy()
-    vc = {"ai": a[i], "dt": 1e-3, "phi2": phi2, "n1i": out, "n0i": n0[i]}
-    corr += best(lambda: ev(integ.CORRECT, vc, out=out))
-k = len(st) / (len(st) - 1)                # the p components' times for all components
-rows.append(("predictors (per step / 2)", k * pred / 2, len(st) * (2 * R + 3 * C) / 2))
-rows.append(("correctors (per step / 2)", k * corr / 2, len(st) * (R + 4 * C) / 2))
+out = [s.copy() for s in n0]
+e, phi1, phi2 = integ.factors(1)
+sh_p = {"e": e, "dt": 1e-3, "phi1": phi1}
+each_p = [{"u": st[i], "nu": n0[i]} for i in range(1, len(st))]
+pred = best(lambda: be.evaluate_each(integ.STAGE, sh_p, each_p, a[1:]))
+sh_c = {"dt": 1e-3, "phi2": phi2}
+each_c = [{"ai": a[i], "n1i": out[i], "n0i": n0[i]} for i in range(1, len(st))]
+corr = best(lambda: be.evaluate_each(integ.CORRECT, sh_c, each_c, out[1:]))
+e0, phi10, phi20 = integ.factors(0)        # rho's (its coupled texts read two more arrays)
+pred += best(lambda: be.evaluate(integ.STAGE, {"e": e0, "u": st[0], "dt": 1e-3, "phi1": phi10,
+                                                "nu": n0[0]}, out=a[0]))
+corr += best(lambda: be.evaluate(integ.CORRECT, {"ai": a[0], "dt": 1e-3, "phi2": phi20,
+                                                  "n1i": out[0], "n0i": n0[0]}, out=out[0]))
+p = len(st) - 1
+rows.append(("predictors: rho's, and p's in one pass (per step / 2)", pred / 2,
+             (2 * R + 3 * C + 2 * R + p * 3 * C) / 2))
+rows.append(("correctors: rho's, and p's in one pass (per step / 2)", corr / 2,
+             (R + 4 * C + R + p * 4 * C) / 2))
 t = best(lambda: nonfinite_fields(g, st))
 rows.append(("finite check (per step / 2)", t / 2, len(st) * C / 2))
 

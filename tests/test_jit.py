@@ -17,7 +17,7 @@ _TEMPS, _ACTIN = terms.actin_expressions(["actin_source", "actin_sink"], 1)
 SPECTRAL = (PaperScheme.UPDATE, ETDRK2.STAGE, ETDRK2.CORRECT, AdaptiveETDRK2.ERROR,
             # the volume constraint's coupled updates (core/timesteppers.py)
             PaperScheme.UPDATE_COUPLED, ETDRK2.STAGE_COUPLED, ETDRK2.CORRECT_COUPLED,
-            AdaptiveETDRK2.ERROR_COUPLED)
+            AdaptiveETDRK2.ERROR_COUPLED, AdaptiveETDRK2.ADD_ERROR)
 PHYSICAL = tuple(terms.TERMS[n].parts[0] for n in RHO_TERMS) + (
     terms.rho_expression(RHO_TERMS), _TEMPS[0][1], _ACTIN[0], terms.DOUBLE_WELL_WEIGHT,
     "where(a > 0.5, sqrt(a) * b ** 3, exp(-b) / (1 + a ** 2))")
@@ -29,7 +29,7 @@ def _inputs(expr, rng):
     for n in expressions.variables(expr):
         if n in SCALARS:
             v[n] = 0.37
-        elif expr in SPECTRAL and n in ("u", "nu", "ai", "n1i", "n0i", "w", "w0", "w1"):
+        elif expr in SPECTRAL and n in ("u", "nu", "ai", "n1i", "n0i", "w", "w0", "w1", "d"):
             v[n] = rng.normal(size=(12, 12, 7)) + 1j * rng.normal(size=(12, 12, 7))
         else:
             v[n] = rng.random((12, 12, 7))
@@ -210,3 +210,25 @@ def test_updates_of_several_components_in_one_pass_are_each_ones_bits(expr, each
     assert len(be._loops) == 1
     inplace = be.evaluate_each(expr, sh, per, [e[each[0]] for e in per])   # over an input
     assert all(np.array_equal(a.view(np.uint8), b.view(np.uint8)) for a, b in zip(inplace, want))
+
+
+@pytest.mark.parametrize("engine", ["numba", "numexpr"])
+def test_the_adaptive_corrector_from_its_difference_is_the_corrector(engine, tmp_path, monkeypatch):
+    """AdaptiveETDRK2 forms an uncoupled component's new value as ai + d from the difference d
+    (ERROR) it has just made: every byte the same as CORRECT, with signed zeros, inf and nan
+    among the inputs."""
+    monkeypatch.setenv("PHAGOMPI_CACHE", str(tmp_path))
+    monkeypatch.setenv("PHAGOMPI_JIT", "1" if engine == "numba" else "0")
+    be = get_backend("numpy")
+    assert be.engine == engine
+    rng = np.random.default_rng(2)
+    shape = (12, 12, 7)
+    v = {n: rng.normal(size=shape) + 1j * rng.normal(size=shape) for n in ("ai", "n1i", "n0i")}
+    v["ai"].flat[:4] = [-0.0, np.inf, np.nan, complex(-0.0, -0.0)]
+    v["n1i"].flat[4:6] = [-np.inf, complex(0.0, -0.0)]
+    v["phi2"], v["dt"] = rng.random(shape), 0.37
+    with np.errstate(invalid="ignore"):
+        want = be.evaluate(AdaptiveETDRK2.CORRECT, v, out=np.empty(shape, complex))
+        d = be.evaluate(AdaptiveETDRK2.ERROR, v, out=np.empty(shape, complex))
+        got = be.evaluate(AdaptiveETDRK2.ADD_ERROR, {"ai": v["ai"], "d": d}, out=np.empty(shape, complex))
+    assert int(np.count_nonzero(got.view(np.uint8) != want.view(np.uint8))) == 0

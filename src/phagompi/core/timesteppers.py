@@ -372,6 +372,7 @@ class AdaptiveETDRK2(ETDRK2):
 
     name = "adaptive"
     adaptive = True
+    ADD_ERROR = "ai + d"     # = CORRECT, given d = ERROR (the product binds first)
     tabulate = True      # a new dt every step: its factors from the k^2 table (k2_table)
     arrays = (6, 12)     # the factors of the last FACTOR_CACHE step sizes
 
@@ -393,9 +394,15 @@ class AdaptiveETDRK2(ETDRK2):
             # each E_i before its corrector overwrites n1i: one difference alive at a time
             for i, (ai, n0i, n1i) in enumerate(zip(a, n0, n1)):
                 text, v = self._correct_vars(i, ai, n0i, n1i, sc)
-                yield ev(self.ERROR if text is self.CORRECT else self.ERROR_COUPLED, v,
-                         out=self.grid.recycled_spectral())
-                new.append(ev(text, v, out=n1i))
+                plain = text is self.CORRECT
+                d = ev(self.ERROR if plain else self.ERROR_COUPLED, v,
+                       out=self.grid.recycled_spectral())
+                yield d
+                # CORRECT is ai + (ERROR): from the difference itself, the same bits, one pass
+                # reading two arrays instead of four (not the coupled text: its sum associates
+                # as (ai + x) + y)
+                new.append(ev(self.ADD_ERROR, {"ai": ai, "d": d}, out=n1i) if plain
+                           else ev(text, v, out=n1i))
 
         pending = differences()
         err = float(self.norm(self.grid, pending, state))
