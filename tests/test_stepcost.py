@@ -107,6 +107,33 @@ def test_bench_times_the_adaptive_step_as_a_run_does():
     assert fixed["dt_last"] == 1e-3
 
 
+def test_bench_times_the_floor_between_parts_of_the_steps(monkeypatch):
+    """time_steps runs its steps in CHUNKS parts and times the floor after each (one warm-up
+    first, not counted): the floor's median and the step's come from the same stretches of
+    time.  Every step is run once, and the peak RSS is read before the floor's arrays exist."""
+    from phagompi.runs import bench
+
+    log, real_each, real_once = [], bench.time_each_step, bench.FloorTimer.once
+
+    def each(problem, integ, steps, step0=0, **kw):
+        log.append(("steps", step0, steps))
+        return real_each(problem, integ, steps, step0=step0, **kw)
+
+    def once(self):
+        log.append("floor")
+        return real_once(self)
+
+    monkeypatch.setattr(bench, "time_each_step", each)
+    monkeypatch.setattr(bench.FloorTimer, "once", once)
+    row, = bench.time_steps([16], steps=6, scheme="etdrk2", repeat_floor=4)
+    parts = [e for e in log if e != "floor"]
+    assert [p[2] for p in parts] == [1, 2, 1, 2] and sum(p[2] for p in parts) == 6
+    assert [p[1] for p in parts] == [0, 1, 3, 4]                    # consecutive steps
+    assert log == [parts[0], "floor", "floor", parts[1], "floor", parts[2], "floor",
+                   parts[3], "floor"]
+    assert row["rhs_ms"] > 0 and row["floor_ms"] > 0 and row["dt_last"] == 1e-3
+
+
 def test_w_is_an_output_of_the_fused_loop_with_the_same_bits(monkeypatch):
     """With the implicit constraint, w = rho (1 - rho) comes out of the fused loop (no pass of
     its own) and its transform w_hat is numexpr's separate pass bit for bit."""

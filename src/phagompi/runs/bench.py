@@ -21,6 +21,9 @@ from phagompi.core import comm as _comm
 from phagompi.core.grid import Grid
 from phagompi.simulation.signals import stop_if_signalled
 
+#: parts a step timing is split into, the FFT floor timed after each (time_steps)
+CHUNKS = 4
+
 
 def peak_rss_mb():
     """Peak resident memory of this process since the last :func:`reset_peak_rss`, MB."""
@@ -66,33 +69,45 @@ def count_transforms(grid, call):
     return counts[0], counts[1], result
 
 
+class FloorTimer:
+    """The bare transforms of a step (``n_backward`` backward and ``n_forward`` forward, each on
+    its own scratch arrays of ``grid``), timed one repetition per call of :meth:`once`."""
+
+    def __init__(self, grid, n_backward, n_forward, sync=None):
+        self.grid, self.sync = grid, sync or (lambda: None)
+        rng = numpy.random.default_rng(grid.rank)
+        self.phys = grid.backend.from_host(
+            rng.standard_normal(grid.physical.shape).astype(grid.real_dtype))
+        self.spec = grid.forward(self.phys)
+        self.spec_in = [grid.empty_spectral() for _ in range(n_backward)]
+        self.phys_out = [grid.empty() for _ in range(n_backward)]
+        self.phys_in = [grid.empty() for _ in range(n_forward)]
+        self.spec_out = [grid.empty_spectral() for _ in range(n_forward)]
+
+    def once(self):
+        """Seconds (max over ranks) of one repetition, the inputs refilled first (untimed)."""
+        grid = self.grid
+        for a in self.spec_in:
+            a[...] = self.spec
+        for a in self.phys_in:
+            a[...] = self.phys
+        self.sync()
+        grid.comm.Barrier()
+        t0 = time.perf_counter()
+        for a, o in zip(self.spec_in, self.phys_out):
+            grid.backward(a, o, overwrite_input=True)
+        for a, o in zip(self.phys_in, self.spec_out):
+            grid.forward(a, o, overwrite_input=True)
+        self.sync()
+        return grid.comm.allreduce(time.perf_counter() - t0, op=_comm.MAX)
+
+
 def transform_floor(grid, n_backward, n_forward, repeat=5, sync=None):
     """Median ms (max over ranks) of ``n_backward`` backward and ``n_forward`` forward
-    transforms on distinct scratch arrays of ``grid``: the bare-transform cost of a step."""
-    comm = grid.comm
-    sync = sync or (lambda: None)
-    rng = numpy.random.default_rng(grid.rank)
-    phys = grid.backend.from_host(rng.standard_normal(grid.physical.shape).astype(grid.real_dtype))
-    spec = grid.forward(phys)
-    spec_in = [grid.empty_spectral() for _ in range(n_backward)]
-    phys_out = [grid.empty() for _ in range(n_backward)]
-    phys_in = [grid.empty() for _ in range(n_forward)]
-    spec_out = [grid.empty_spectral() for _ in range(n_forward)]
-    times = []
-    for _ in range(repeat + 1):
-        for a in spec_in:
-            a[...] = spec
-        for a in phys_in:
-            a[...] = phys
-        sync()
-        comm.Barrier()
-        t0 = time.perf_counter()
-        for a, o in zip(spec_in, phys_out):
-            grid.backward(a, o, overwrite_input=True)
-        for a, o in zip(phys_in, spec_out):
-            grid.forward(a, o, overwrite_input=True)
-        sync()
-        times.append(comm.allreduce(time.perf_counter() - t0, op=_comm.MAX))
+    transforms on distinct scratch arrays of ``grid``: the bare-transform cost of a step (the
+    first of ``repeat + 1`` repetitions, a warm-up, not counted)."""
+    timer = FloorTimer(grid, n_backward, n_forward, sync)
+    times = [timer.once() for _ in range(repeat + 1)]
     return 1e3 * statistics.median(times[1:])
 
 
@@ -174,7 +189,12 @@ def sphere_scene(n, scheme="paper", dtype="float64", backend="numpy", decomposit
 def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
                decomposition="pencil", repeat_floor=5, signals=None):
     """Per size and dtype: median ms of one model step of the sphere scene (max over ranks),
-    its FFT floor, their ratio, and the peak RSS (MB, max over ranks) of building and stepping."""
+    its FFT floor, their ratio, and the peak RSS (MB, max over ranks) of building and stepping.
+
+    The steps run in :data:`CHUNKS` parts with the floor timed after each part
+    (``ceil(repeat_floor / CHUNKS)`` repetitions each, after one warm-up), so the two medians
+    are taken over the same stretches of time; the peak RSS is read after the first part,
+    before the floor's arrays exist."""
     from phagompi.setup.build import build
     from phagompi.core.timesteppers import make_integrator
 
@@ -196,20 +216,30 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
             nb, nf, problem.state = count_transforms(
                 grid, lambda: integ.step(problem.state, 0.0, model.nonlinear, dt=1e-3).state)
             integ.dt_next = 1e-3
-            evaluations = []
-            times = time_each_step(problem, integ, steps, evaluations=evaluations, signals=signals)
-            rss = comm.allreduce(peak_rss_mb(), op=_comm.MAX)
-            stop_if_signalled(signals, comm)
-            floor = transform_floor(grid, nb, nf, repeat=repeat_floor)
+            # the steps in CHUNKS parts, the floor timed between them: both medians then come
+            # from the same stretches of time (a slow spell of a shared machine shifts both)
+            chunks = max(1, min(CHUNKS, steps))
+            evaluations, times, floors, rss, timer = [], [], [], None, None
+            for c in range(chunks):
+                part = steps * (c + 1) // chunks - steps * c // chunks
+                times += time_each_step(problem, integ, part, step0=len(times),
+                                        evaluations=evaluations, signals=signals)
+                if rss is None:     # before the floor's arrays: building and stepping only
+                    rss = comm.allreduce(peak_rss_mb(), op=_comm.MAX)
+                    timer = FloorTimer(grid, nb, nf)
+                    timer.once()                               # a warm-up, not counted
+                stop_if_signalled(signals, comm)
+                floors += [timer.once() for _ in range(-(-repeat_floor // chunks))]
+            floor = 1e3 * statistics.median(floors)
             step = 1e3 * statistics.median(times)
             layout = f"{decomposition} {'x'.join(map(str, grid.process_grid))}"
             rows.append(dict(n=n, scheme=scheme, dtype=dtype, ranks=comm.Get_size(), threads=threads,
                              layout=layout, step_ms=step, min_ms=1e3 * min(times), floor_ms=floor,
                              ratio=step / floor, rss_mb=rss, backward=nb, forward=nf,
-                             rhs_ms=1e3 * sum(times) / evaluations[0],
+                             rhs_ms=1e3 * sum(times) / sum(evaluations),
                              floor_rhs_ms=floor / integ.stages, dt_last=integ.dt))
             grid.close()
-            del problem, model, integ, grid
+            del problem, model, integ, grid, timer
             gc.collect()          # the next case's peak RSS must not hold this one's arrays
     return rows
 
