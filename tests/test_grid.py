@@ -319,3 +319,44 @@ def test_auto_takes_the_faster_transfer_measured_with_the_mpi_library(vendor, me
     for fixed in ("packed", "alltoallw"):
         monkeypatch.setenv("PHAGOMPI_TRANSFER", fixed)
         assert transfer_method() == fixed
+
+
+@pytest.mark.parametrize("shape,kept", [((64, 64, 64), True), ((32, 32, 32), True),
+                                        ((56, 56, 72), False), ((48, 48, 48), False)])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_a_backward_transform_that_keeps_its_input_gives_the_copys_bytes(shape, kept, dtype):
+    """One rank: the backward transform of an input the caller keeps runs as two FFTW plans
+    that leave it unchanged (no copy) where they make the 3D plan's bytes, checked at plan
+    time; the copying path elsewhere.  Every byte of the result the same as the 3D plan's on a
+    copy, the input unchanged; 56 x 56 x 72 and 48^3 are sizes where FFTW's 3D order differs
+    (so the check can fail: the 3D plan is kept there)."""
+    if MPI.COMM_WORLD.Get_size() > 1:
+        pytest.skip("one rank: a single 3D plan")
+    from mpi4py_fft import fftw
+
+    g = Grid(shape, 0.8, comm=MPI.COMM_SELF, dtype=dtype)
+    engine = g._fft
+    # independently: the two plans by hand against the 3D plan, on another field
+    fl, est = fftw.flag_dict, fftw.flag_dict["FFTW_ESTIMATE"]
+    a = fftw.aligned(engine.spec_ref.shape, dtype=engine.spec_ref.dtype)
+    mid = fftw.aligned(a.shape, dtype=a.dtype)
+    r = fftw.aligned(engine.real_ref.shape, dtype=engine.real_ref.dtype)
+    one = fftw.ifftn(a, axes=(0,), output_array=mid, flags=(est, fl["FFTW_PRESERVE_INPUT"]))
+    two = fftw.irfftn(mid, s=shape[1:], axes=(1, 2), output_array=r,
+                      flags=(est, fl["FFTW_DESTROY_INPUT"]))
+    a[...] = np.random.default_rng(9).standard_normal(a.shape) * (1 + 1j)
+    want3 = g.backward(a.copy(), overwrite_input=True).copy()
+    one(a, mid, implicit=True, normalise_idft=False)
+    two(mid, r, implicit=True, normalise_idft=False)
+    same_order = np.array_equal(r.view(np.uint8), want3.view(np.uint8))
+    assert (engine._keep is not None) == same_order
+    if dtype == "float64":              # on the development machine (FFTW 3.3.10, AVX2)
+        assert same_order == kept
+    u = g.forward(np.random.default_rng(3).standard_normal(shape).astype(dtype))
+    before = u.copy()
+    got = g.backward(u)
+    want = g.backward(u.copy(), overwrite_input=True)        # the 3D plan on a copy
+    assert np.array_equal(u.view(np.uint8), before.view(np.uint8))
+    assert got.size == np.prod(shape)
+    assert int(np.count_nonzero(got.view(np.uint8) != want.view(np.uint8))) == 0
+    g.close()

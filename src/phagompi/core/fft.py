@@ -173,7 +173,7 @@ class FFTWEngine(_PFFTShapes):
 
     name = "fftw"
 
-    def __init__(self, pfft, transfer=None):
+    def __init__(self, pfft, transfer=None, planner="FFTW_ESTIMATE", threads=1):
         self.pfft = pfft
         self.stages = list(pfft.xfftn)          # serial FFTs, first (real input) to last
         self.transfer = transfer or transfer_method()
@@ -182,6 +182,44 @@ class FFTWEngine(_PFFTShapes):
         self.spec_ref = self.stages[-1].fwd.output_array
         self._real_at, self._spec_at = self.real_ref.ctypes.data, self.spec_ref.ctypes.data
         self.scale = 1.0 / float(numpy.prod(pfft.global_shape(False)))
+        # (FFTW_ESTIMATE only: a measuring planner's wisdom covers the PFFT plans alone)
+        self._keep = (self._plan_preserving(planner, threads)
+                      if len(self.stages) == 1 and planner == "FFTW_ESTIMATE" else None)
+
+    def _plan_preserving(self, planner, threads):
+        """One rank, one 3D plan: a backward transform that keeps its input, as two FFTW plans
+        on the engine's arrays -- the complex transform along axis 0 out of place with
+        FFTW_PRESERVE_INPUT into a held array, then the complex-to-real one over axes 1 and 2
+        on that array -- instead of a copy that the 3D complex-to-real transform destroys.
+        Where FFTW's own 3D plan makes the same 1D transforms in this order (64^3, 128^3 here;
+        not 56 x 56 x 72) the bytes are the same; elsewhere, or where the plans cannot be made,
+        None: the copy is made then."""
+        from mpi4py_fft import fftw  # noqa: PLC0415 (CPU path only)
+
+        flags = fftw.flag_dict
+        try:
+            held = aligned_like(self.spec_ref, zero=True)
+            spec_plan, real_plan = aligned_like(self.spec_ref), aligned_like(self.real_ref)
+            first = fftw.ifftn(spec_plan, axes=(0,), threads=threads, output_array=held,
+                               flags=(flags[planner], flags["FFTW_PRESERVE_INPUT"]))
+            rest = fftw.irfftn(held, s=self.real_ref.shape[1:], axes=(1, 2), threads=threads,
+                               output_array=real_plan,
+                               flags=(flags[planner], flags["FFTW_DESTROY_INPUT"]))
+        except Exception:  # noqa: BLE001 (no such plan: the copying path)
+            return None
+        # used only where they make FFTW's 3D plan's bytes: checked once on a random field
+        # (a plan is a fixed sequence of operations; where FFTW's order differs, the bytes do)
+        spec_plan[...] = numpy.random.default_rng(7).standard_normal(spec_plan.shape)
+        spec_plan.imag = spec_plan.real[::-1]
+        copy = aligned_like(self.spec_ref, zero=False)
+        copy[...] = spec_plan
+        want = aligned_like(self.real_ref, zero=False)
+        self.stages[0].bck(copy, want, implicit=True)
+        first(spec_plan, held, implicit=True, normalise_idft=False)
+        rest(held, real_plan, implicit=True, normalise_idft=False)
+        if not numpy.array_equal(want.view(numpy.uint8), real_plan.view(numpy.uint8)):
+            return None
+        return first, rest, held
 
     def empty(self, shape, dtype, zero=True):
         """A new array that FFTW can run on directly when it has a planned shape."""
@@ -218,6 +256,13 @@ class FFTWEngine(_PFFTShapes):
     def backward(self, u_hat, out, overwrite_input=False):
         """out = inverse FFT(u_hat), unscaled; ``u_hat`` is destroyed only when ``overwrite_input``."""
         first, last = self.stages[0], self.stages[-1]
+        if (not overwrite_input and self._keep is not None
+                and _fits(u_hat, self.spec_ref, self._spec_at)
+                and _fits(out, self.real_ref, self._real_at)):
+            along0, rest, held = self._keep       # no copy: the first plan keeps u_hat
+            along0(u_hat, held, implicit=True, normalise_idft=False)
+            rest(held, out, implicit=True, normalise_idft=False)
+            return out
         src = u_hat if overwrite_input and _fits(u_hat, self.spec_ref, self._spec_at) else None
         if src is None:
             numpy.copyto(self.spec_ref, u_hat)

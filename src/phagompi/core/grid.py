@@ -177,8 +177,8 @@ class Grid:
             try:
                 # the padded plan cannot collapse axes; both plans must share one spectral pencil
                 main = FFTWEngine(make_pfft(self.comm, self.shape, self.real_dtype, decomposition,
-                                            planner, padding=None, collapse=not pad,
-                                            threads=self.threads))
+                                            planner, None, not pad, self.threads),
+                                  planner=planner, threads=self.threads)
                 padded = (PaddedEngine(make_pfft(self.comm, self.shape, self.real_dtype,
                                                  decomposition, planner, padding=1.5,
                                                  threads=self.threads)) if pad else None)

@@ -124,6 +124,8 @@ def estimate_memory(scene, ranks):
         fft = 2 * 2 * ns                # cuFFT: a new output per transform and its work area
     else:
         fft = nr + 2 * (2 * stages - 1) * ns      # FFTW: the plan's real array, complex stages
+        if stages == 1:                           # + FFTWEngine's input-keeping backward's
+            fft += 2 * ns
         fft += _packing(scene, ranks, ns, stages)
     if scene["numerics"]["dealias"] == "3/2":     # the fields live on the padded grid
         pr, ps, pstages = local_sizes(scene, ranks, padded=True)
