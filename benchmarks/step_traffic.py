@@ -7,7 +7,8 @@ step makes besides the transforms is run alone on the step's own arrays, REPEAT 
 5; the minimum is kept), with the bytes it must read and write (each distinct array once; a
 cache line that the processor reads before writing it is not counted): the fused loop of
 every term, rho's copy (FFTW's complex-to-real destroys its input) and its three i k rho_hat
-in one pass, the copies of p before their backward transforms, ETDRK2's predictor and
+in one pass, the copies of p before their backward transforms (none where the one-rank
+backward keeps its input, FFTWEngine's two plans), ETDRK2's predictor and
 corrector (rho's, and the three p components' in one pass each), and the finite check.  Then a plain copy of a
 spectral array, the machine's rate for a pass that moves the same bytes.  Printed per
 right-hand side (a step's passes halved), with the FFT floor of bench's time_steps.
@@ -62,8 +63,9 @@ copy_rate = 2 * C / (t / 1e3)              # read + write
 four = m.ops._four_scratch()
 t = best(lambda: jit.values_and_gradient(st[0], m.ops.ik, four))
 rows.append(("rho's copy and its 3 products i k rho_hat, one pass", t, 5 * C))
-rows.append(("3 copies before the backward transforms of p", 3 * best(lambda: np.copyto(spec, st[1])),
-             3 * 2 * C))
+if getattr(g._fft, "_keep", None) is None:   # else the backward keeps its input: no copy
+    rows.append(("3 copies before the backward transforms of p",
+                 3 * best(lambda: np.copyto(spec, st[1])), 3 * 2 * C))
 
 be = g.backend
 n0 = [s.copy() for s in st]
