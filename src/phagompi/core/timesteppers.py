@@ -365,7 +365,8 @@ class AdaptiveETDRK2(ETDRK2):
     (whose coupled mode is implicit Euler, so the estimate stays bounded where an explicit
     Euler's would not).  The error of a step is ``norm(grid, differences, state)`` of the
     components' E_i (default :func:`relative_rms`, ``max_i RMS(E_i) / RMS(state[0])``); a
-    step is accepted when it is <= ``tol``.  The next
+    step is accepted when it is <= ``tol`` (a norm reads the differences and must not write into
+them: an uncoupled component's new value is formed from its difference).  The next
     step is ``dt * clip(0.9 (tol/err)^(1/2), 0.2, 1.5)`` (no growth right after a rejection),
     at most ``dt_max``.
     """
