@@ -183,10 +183,10 @@ class FFTWEngine(_PFFTShapes):
         self._real_at, self._spec_at = self.real_ref.ctypes.data, self.spec_ref.ctypes.data
         self.scale = 1.0 / float(numpy.prod(pfft.global_shape(False)))
         # (FFTW_ESTIMATE only: a measuring planner's wisdom covers the PFFT plans alone)
-        self._keep = (self._plan_preserving(planner, threads)
+        self._keep = (self._plan_preserving(threads)
                       if len(self.stages) == 1 and planner == "FFTW_ESTIMATE" else None)
 
-    def _plan_preserving(self, planner, threads):
+    def _plan_preserving(self, threads):
         """One rank, one 3D plan: a backward transform that keeps its input, as two FFTW plans
         on the engine's arrays -- the complex transform along axis 0 out of place with
         FFTW_PRESERVE_INPUT into a held array, then the complex-to-real one over axes 1 and 2
@@ -197,14 +197,15 @@ class FFTWEngine(_PFFTShapes):
         from mpi4py_fft import fftw  # noqa: PLC0415 (CPU path only)
 
         flags = fftw.flag_dict
+        estimate = flags["FFTW_ESTIMATE"]
         try:
             held = aligned_like(self.spec_ref, zero=True)
             spec_plan, real_plan = aligned_like(self.spec_ref), aligned_like(self.real_ref)
             first = fftw.ifftn(spec_plan, axes=(0,), threads=threads, output_array=held,
-                               flags=(flags[planner], flags["FFTW_PRESERVE_INPUT"]))
+                               flags=(estimate, flags["FFTW_PRESERVE_INPUT"]))
             rest = fftw.irfftn(held, s=self.real_ref.shape[1:], axes=(1, 2), threads=threads,
                                output_array=real_plan,
-                               flags=(flags[planner], flags["FFTW_DESTROY_INPUT"]))
+                               flags=(estimate, flags["FFTW_DESTROY_INPUT"]))
         except Exception:  # noqa: BLE001 (no such plan: the copying path)
             return None
         # used only where they make FFTW's 3D plan's bytes: checked once on a random field

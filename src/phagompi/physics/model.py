@@ -194,13 +194,12 @@ class PhagocytosisModel:
         # one at a time; the bodies' normals are made there already (borrowed, not copied);
         # a field bound to two names (one source's beta Psi and the sum) stays one array
         borrowed = {id(n) for b in active for n in (b.normal or ())}
-        values, adopted = list(bound.values()), {}
+        adopted = {}            # id -> (the value, held so that its id stays its own; the copy)
         for name, value in bound.items():
             if getattr(value, "ndim", 0) == 3 and id(value) not in borrowed:
                 if id(value) not in adopted:
-                    adopted[id(value)] = self.grid.adopt(value)
-                bound[name] = adopted[id(value)]
-        del values
+                    adopted[id(value)] = (value, self.grid.adopt(value))
+                bound[name] = adopted[id(value)][1]
         sources = len(selected.get("actin_source", ()))
         pointwise = [n for n in self.active_terms if not terms.TERMS[n].spectral]
         self._rho_text = terms.rho_expression(
