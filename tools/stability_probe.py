@@ -18,6 +18,13 @@ applies it as the exact pointwise factor exp(-L Phi^2 dt/2) on rho before and af
 ``stab.rho=S`` / ``stab.p=S`` move a constant S from the right-hand side into the linear
 part of rho / of the three p (L - S, N + S u: a stabilised splitting of the same equation);
 ``stab.drho=s`` moves a diffusion s Lap rho the same way (L - s k^2, N + s k^2 rho_hat).
+SCHEME ``sbdf2-drift`` (``imex-drift``: first order) treats rho's drift and excluded volume
+implicitly, -(alpha p + sum_b kappa_b grad Phi_b) . grad rho - rho lamPhi2 with p extrapolated,
+by GMRES preconditioned with the diffusion solve (:class:`ImplicitDrift`; the rest of the
+model explicit, the volume constraint implicit in the same solve: a rank-one term of the
+operator); ``gmres=R``
+sets the factor by which the solve reduces the residual of the extrapolated guess (default
+1e-3); it also prints the matrix-vector products.
 One rank.  The state is the checkpoint's (rho and p spectral); the static fields are the
 checkpoint's too, so only model parameters that do not shape the bodies may change (lambda,
 alpha, beta, kappa, mu, tau, D_rho, D_p, numerics.constraint).  Prints one line: stable (and
@@ -27,6 +34,7 @@ went non-finite.  A change of parameters also moves the steady state: the drift 
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -87,22 +95,132 @@ class Split:
         return r._replace(state=self.half(r.state, dt))
 
 
+class ImplicitDrift:
+    """SBDF2 (2nd order; ``order=1``: IMEX Euler) with the drift and the excluded volume of rho
+    implicit (item 3's experiment: does an implicit drift lift the late step's limit, and at
+    what cost?).  For rho, with c = 2 dt / 3 and E = N - J_v(rho) the explicit rest:
+
+        (1 + c D_rho k^2) rho' - c J_v*(rho') + c mu w* (Int rho' - V0)
+            = (4 rho - rho_old) / 3 + c (2 E - E_old),
+        J_v(u) = -(alpha p + a) . grad u - lamPhi2 u,  v* from 2 p - p_old, w* = 2 w - w_old,
+
+    solved for x = (1 + c D k^2) rho' in physical space by GMRES (right-preconditioned by the
+    exact diffusion solve; each product: 1 forward and 4 backward transforms).  p: the same
+    SBDF2 with its linear part D_p Lap - 1/tau implicit and the rest explicit."""
+
+    def __init__(self, grid, model, dt, rtol=1e-3, order=2):
+        from scipy.sparse.linalg import LinearOperator, gmres
+        self.g, self.m, self.dt, self.rtol, self.order = grid, model, dt, rtol, order
+        self._gmres, self._op = gmres, LinearOperator
+        v = model._variables
+        self.a = [v.get(f"a{c}") for c in "xyz"]
+        self.lam = v.get("lamPhi2")
+        self.alpha = model.params.alpha
+        self.lin = model.linear_coefficients()
+        self.old = None          # (state, E) of the step before
+        self.old_w = None        # and the constraint's gain mu w then
+        self.products = 0
+
+    def velocity(self, state):
+        """v = alpha p + a on the physical grid (p from its spectral coefficients)."""
+        g = self.g
+        p = [g.backward(s.copy()) for s in state[1:4]]
+        return [self.alpha * pc + (ac if ac is not None else 0.0) for pc, ac in zip(p, self.a)]
+
+    def drift(self, u_hat, vel):
+        """-v . grad u - lamPhi2 u, physical."""
+        u = self.g.backward(u_hat.copy())
+        gr = self.m.ops.gradient(u_hat)
+        out = -(vel[0] * gr[0] + vel[1] * gr[1] + vel[2] * gr[2])
+        if self.lam is not None:
+            out -= self.lam * u
+        return out
+
+    def step(self, state, t):
+        g, dt = self.g, self.dt
+        rhs = self.m.nonlinear(state, t)
+        N, cp = rhs.arrays, rhs.coupling
+        vel = self.velocity(state)
+        E = [N[0] - g.forward(self.drift(state[0], vel))] + list(N[1:])
+        first = self.old is None or self.order == 1
+        if first:
+            c, base, rest = dt, [s.copy() for s in state], E
+            vstar = vel
+        else:
+            (so, Eo), c = self.old, 2 * dt / 3
+            base = [(4 * s - o) / 3 for s, o in zip(state, so)]
+            rest = [2 * e - eo for e, eo in zip(E, Eo)]
+            vo = self.velocity(so)
+            vstar = [2 * a - b for a, b in zip(vel, vo)]
+        new = []
+        for k, ((D, cc), b, r) in enumerate(zip(self.lin, base, rest)):
+            rhs = b + c * r
+            if k > 0:
+                new.append(rhs / (1 + c * (D * g.k2 + cc)))
+        D = self.lin[0][0]
+        pre = 1.0 + c * D * g.k2
+        shape = g.empty().shape
+
+        # the volume constraint (implicit): + c mu w (Int rho' - V0), w at this step; the
+        # preconditioner keeps the mean, so Int rho' = Int x
+        w = None if cp is None else cp.gain * g.backward(cp.w.copy())
+        w_now = w
+        if w is not None and not first and self.old_w is not None:
+            w = 2 * w - self.old_w            # extrapolated, as v: second order
+        w = None if w is None else c * w
+
+        def apply(x):
+            self.products += 1
+            y_hat = g.forward(x.reshape(shape).copy()) / pre
+            out = x.reshape(shape) - c * self.drift(y_hat, vstar)
+            if w is not None:
+                out += w * g.integral(x.reshape(shape))
+            return out.ravel()
+
+        b_phys = g.backward((base[0] + c * rest[0]).copy())
+        if w is not None:
+            b_phys += w * self.m.V0
+        guess = (g.backward((pre * (2 * state[0] - self.old[0][0])).copy()) if not first
+                 else g.backward((pre * state[0]).copy()))
+        # the correction to the extrapolated guess, its residual reduced by rtol
+        n = b_phys.size
+        r0 = b_phys.ravel() - apply(guess.ravel())
+        A = self._op((n, n), matvec=apply, dtype=float)
+        dx, info = self._gmres(A, r0, rtol=self.rtol, restart=40, maxiter=20)
+        if info != 0:
+            raise RuntimeError(f"GMRES did not converge (info {info})")
+        x = guess.ravel() + dx
+        rho_hat = g.forward(x.reshape(shape).copy()) / pre
+        self.old, self.old_w = (state, E), w_now
+        return [rho_hat] + new
+
+
 def controlled(grid, linear, nonlinear, obs, state, t0, tol, t_span, stab, split=None):
     """``adaptive`` at ``tol`` for ``t_span`` s, landing on each whole second after ``t0``."""
     integ = make_integrator("adaptive", grid, linear, 0.05, tol=tol)
     t, mark, series = t0, t0 + 1.0, []
+    trials, wall, t_obs = 0, None, 0.0
     while t < t0 + t_span - 1e-9:
+        trials += 1
+        if trials == 6:                     # the first 5 trial steps compile kernels
+            wall, t_obs = time.perf_counter(), 0.0
         dt = min(integ.dt_next, mark - t)
         r = (integ.step(state, t, nonlinear, dt=dt) if split is None
              else split.step(integ, state, t, nonlinear, dt))
         if r.accepted:
             state, t = r.state, (mark if dt == mark - t else t + dt)
             if t == mark:
+                tic = time.perf_counter()
                 o = obs.compute(state, t)
                 series.append((t, o["overlap"], o["P"]))
                 mark += 1.0
+                t_obs += time.perf_counter() - tic
+    wall = None if wall is None else time.perf_counter() - wall - t_obs
     print(json.dumps(dict(tol=tol, stab=stab, accepted=integ.accepted, rejected=integ.rejected,
-                          series=series)), flush=True)
+                          wall_after_5_trials=wall,
+                          ms_per_trial=None if wall is None else 1e3 * wall / (trials - 5),
+                          series=series)),
+          flush=True)
     return 0
 
 
@@ -110,7 +228,8 @@ def main(run, ckpt, scheme, dt, t_span, sets):
     comm = MPI.COMM_SELF
     stab = {k[5:]: float(v) for k, v in (x.split("=", 1) for x in sets if x.startswith("stab."))}
     split_lam = [float(x.split("=", 1)[1]) for x in sets if x.startswith("split.lambda=")]
-    sets = [x for x in sets if not x.startswith(("stab.", "split."))]
+    gm = [x.split("=", 1)[1] for x in sets if x.startswith("gmres=")]
+    sets = [x for x in sets if not x.startswith(("stab.", "split.", "gmres="))]
     if split_lam:
         sets.append("model.lambda=0")
     run = Path(run)
@@ -133,12 +252,24 @@ def main(run, ckpt, scheme, dt, t_span, sets):
     if scheme == "adaptive":
         return controlled(grid, linear, nonlinear, obs, state, float(header["t"]), dt, t_span,
                           stab, split)
-    integ = make_integrator(scheme, grid, linear, dt)
+    imex = None
+    if scheme in ("sbdf2-drift", "imex-drift"):
+        imex = ImplicitDrift(grid, model, dt, float(gm[0]) if gm else 1e-3,
+                             order=2 if scheme == "sbdf2-drift" else 1)
+    else:
+        integ = make_integrator(scheme, grid, linear, dt)
     t0 = t = float(header["t"])
     steps = int(round(t_span / dt))
+    wall = time.perf_counter()
+    series, skip, t_obs = [], min(5, steps // 4), 0.0    # the first steps compile kernels
     for k in range(steps):
-        state = (integ.step(state, t, nonlinear).state if split is None
-                 else split.step(integ, state, t, nonlinear, dt).state)
+        if k == skip:
+            wall = time.perf_counter()
+        if imex is not None:
+            state = imex.step(state, t)
+        else:
+            state = (integ.step(state, t, nonlinear).state if split is None
+                     else split.step(integ, state, t, nonlinear, dt).state)
         t = t0 + (k + 1) * dt
         rho = grid.backward(state[0])
         lo, hi = grid.min(rho), grid.max(rho)
@@ -147,7 +278,19 @@ def main(run, ckpt, scheme, dt, t_span, sets):
                   f"t = {t - t0:.4g} s after the checkpoint (step {k + 1}; min {lo:.3g}, max "
                   f"{hi:.3g})", flush=True)
             return 3
+        if abs(t - round(t)) < 1e-9 and round(t) > round(t0):
+            tic = time.perf_counter()
+            o = obs.compute(state, t)
+            series.append((round(t, 9), o["overlap"], o["P"]))
+            t_obs += time.perf_counter() - tic if k >= skip else 0.0
+    wall = time.perf_counter() - wall - t_obs
     last = obs.compute(state, t)
+    print(f"{steps - skip} steps after the first {skip} in {wall:.1f} s "
+          f"({1e3 * wall / (steps - skip):.1f} ms a step, observables left out)", flush=True)
+    if imex is not None:
+        print(f"GMRES: {imex.products} products in {steps} steps ({imex.products / steps:.1f} a "
+              f"step, rtol {imex.rtol:g})", flush=True)
+    print(json.dumps(dict(scheme=scheme, dt=dt, steps=steps, series=series)), flush=True)
     print(f"stable {scheme} dt {dt:g} {' '.join(sets)}: {steps} steps, {t_span:g} s; overlap "
           f"{first['overlap']:.3f} -> {last['overlap']:.3f}, P {first['P']:.4f} -> "
           f"{last['P']:.4f}, rho in [{last['rho_min']:.3f}, {last['rho_max']:.3f}]", flush=True)

@@ -1,0 +1,67 @@
+"""The implicit-drift experiment of tools/stability_probe.py (issue 24 item 3, docs/benchmarks.md):
+its SBDF2 step, with rho's drift, excluded volume and volume constraint in one GMRES solve,
+solves the model's equations, to second order in dt (against a fine `etdrk2` run), and the
+first-order variant is first order."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+import stability_probe as sp  # noqa: E402 (tools/ is not installed)
+
+from phagompi.core.timesteppers import make_integrator  # noqa: E402
+from phagompi.setup.build import build  # noqa: E402
+from phagompi.setup.scene import load_scene  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def problem():
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("one rank (the probe's)")
+    scene = load_scene("demo", ["grid.n=24", "grid.dx=1.3333333333333333",
+                                "numerics.reference=none"])
+    pr = build(scene)
+    m, g = pr.model, pr.grid
+    integ = make_integrator("etdrk2", g, m.linear_coefficients(), 0.05)
+    state = pr.state
+    for k in range(20):                    # 1 s: actin made at the bead, the drift on
+        state = integ.step(state, 0.05 * k, m.nonlinear).state
+    return pr, state
+
+
+def advance(pr, state, scheme, dt, t_span):
+    m, g = pr.model, pr.grid
+    steps = int(round(t_span / dt))
+    if scheme == "etdrk2":
+        integ = make_integrator("etdrk2", g, m.linear_coefficients(), dt)
+        for k in range(steps):
+            state = integ.step(state, 1.0 + k * dt, m.nonlinear).state
+        return state, 0
+    imex = sp.ImplicitDrift(g, m, dt, rtol=1e-10, order=2 if scheme == "sbdf2" else 1)
+    for k in range(steps):
+        state = imex.step(state, 1.0 + k * dt)
+    return state, imex.products
+
+
+def test_sbdf2_drift_is_second_order_and_imex_euler_first(problem):
+    pr, state = problem
+    g = pr.grid
+    ref, _ = advance(pr, state, "etdrk2", 0.00125, 0.4)
+    change = np.abs(g.backward(ref[0] - state[0])).max()
+    assert change > 1e-3                   # the state moves: the errors below mean something
+    errors = {}
+    for scheme in ("sbdf2", "imex"):
+        for dt in (0.1, 0.05, 0.025):
+            new, products = advance(pr, state, scheme, dt, 0.4)
+            assert products > 0
+            errors[scheme, dt] = max(np.abs(g.backward(a - b)).max() for a, b in zip(new, ref))
+    for dt in (0.1, 0.05):
+        second = errors["sbdf2", dt] / errors["sbdf2", dt / 2]
+        first = errors["imex", dt] / errors["imex", dt / 2]
+        assert 3.0 < second < 6.0, (dt, second, errors)
+        assert 1.6 < first < 2.6, (dt, first, errors)
+    assert errors["sbdf2", 0.025] < errors["imex", 0.025] / 5
