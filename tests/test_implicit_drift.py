@@ -1,7 +1,7 @@
 """The implicit-drift experiment of tools/stability_probe.py (issue 24 item 3, docs/benchmarks.md):
 its SBDF2 step, with rho's drift, excluded volume and volume constraint in one GMRES solve,
-solves the model's equations, to second order in dt (against a fine `etdrk2` run), and the
-first-order variant is first order."""
+solves the model's equations, to second order in dt (against a fine `etdrk2` run), also with
+steps of varying size, and the first-order variant is first order."""
 
 import sys
 from pathlib import Path
@@ -43,7 +43,9 @@ def advance(pr, state, scheme, dt, t_span):
         return state, 0
     imex = sp.ImplicitDrift(g, m, dt, rtol=1e-10, order=2 if scheme == "sbdf2" else 1)
     for k in range(steps):
-        state = imex.step(state, 1.0 + k * dt)
+        new = imex.step(state, 1.0 + k * dt)
+        imex.accept(state)
+        state = new
     return state, imex.products
 
 
@@ -65,3 +67,28 @@ def test_sbdf2_drift_is_second_order_and_imex_euler_first(problem):
         assert 3.0 < second < 6.0, (dt, second, errors)
         assert 1.6 < first < 2.6, (dt, first, errors)
     assert errors["sbdf2", 0.025] < errors["imex", 0.025] / 5
+
+
+def test_variable_steps_stay_second_order(problem):
+    # steps alternating h and h/2 (omega 1/2 and 2, the variable-step coefficients), every
+    # step halved: the error falls about 4x; told the wrong step before (every h step then
+    # uses omega 1 instead of 2) it is far larger and falls at most first order
+    pr, state = problem
+    g = pr.grid
+    ref, _ = advance(pr, state, "etdrk2", 0.00125, 0.3)
+
+    def pattern(h, told=None):
+        imex = sp.ImplicitDrift(g, pr.model, h, rtol=1e-10)
+        s, t = state, 1.0
+        for k in range(int(round(0.3 / (1.5 * h)))):
+            for step in (h, h / 2):
+                new = imex.step(s, t, step)
+                imex.accept(s, told or step)
+                s, t = new, t + step
+        assert abs(t - 1.3) < 1e-12
+        return max(np.abs(g.backward(a - b)).max() for a, b in zip(s, ref))
+
+    e1, e2, e3 = pattern(0.1), pattern(0.05), pattern(0.025)
+    assert 3.0 < e1 / e2 < 6.0 and 3.0 < e2 / e3 < 6.0, (e1, e2, e3)
+    w2, w3 = pattern(0.05, told=0.05), pattern(0.025, told=0.025)
+    assert w3 > 5 * e3 and w2 / w3 < 2.5, (w2, w3, e2, e3)

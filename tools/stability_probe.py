@@ -25,6 +25,10 @@ model explicit, the volume constraint implicit in the same solve: a rank-one ter
 operator); ``gmres=R``
 sets the factor by which the solve reduces the residual of the extrapolated guess (default
 1e-3); it also prints the matrix-vector products.
+CKPT ``start:ckpt_<step>.h5`` starts from the run's t = 0 state (built again from that
+checkpoint's scene, static fields and V0) instead.  SCHEME ``sbdf2-adaptive`` (DT: its tol)
+controls the step of ``sbdf2-drift`` (:func:`controlled_imex`) and prints a JSON line as
+``adaptive`` does.
 One rank.  The state is the checkpoint's (rho and p spectral); the static fields are the
 checkpoint's too, so only model parameters that do not shape the bodies may change (lambda,
 alpha, beta, kappa, mu, tau, D_rho, D_p, numerics.constraint).  Prints one line: stable (and
@@ -117,8 +121,8 @@ class ImplicitDrift:
         self.lam = v.get("lamPhi2")
         self.alpha = model.params.alpha
         self.lin = model.linear_coefficients()
-        self.old = None          # (state, E) of the step before
-        self.old_w = None        # and the constraint's gain mu w then
+        self.old = None          # (state, E, v, mu w, h) of the step before
+        self._here = None        # (state, what a step from it needs)
         self.products = 0
 
     def velocity(self, state):
@@ -136,52 +140,61 @@ class ImplicitDrift:
             out -= self.lam * u
         return out
 
-    def step(self, state, t):
-        g, dt = self.g, self.dt
+    def _at(self, state, t):
+        """What a step from ``state`` needs of it, made once (a rejected step retries it):
+        the explicit rest E = N - J_v(rho), v, and the constraint's mu w (physical)."""
+        if self._here is not None and self._here[0] is state:
+            return self._here[1]
+        g = self.g
         rhs = self.m.nonlinear(state, t)
         N, cp = rhs.arrays, rhs.coupling
         vel = self.velocity(state)
         E = [N[0] - g.forward(self.drift(state[0], vel))] + list(N[1:])
+        w = None if cp is None else cp.gain * g.backward(cp.w.copy())
+        self._here = (state, (E, vel, w))
+        return self._here[1]
+
+    def step(self, state, t, h=None):
+        """One step of size ``h`` (default: the fixed dt) from ``state``; ``accept`` it to go on
+        (variable-step SBDF2: omega = h / h_old)."""
+        g, h = self.g, (self.dt if h is None else h)
+        E, vel, w = self._at(state, t)
         first = self.old is None or self.order == 1
         if first:
-            c, base, rest = dt, [s.copy() for s in state], E
-            vstar = vel
+            gam, base, rest, vstar, wstar = 1.0, [s.copy() for s in state], E, vel, w
         else:
-            (so, Eo), c = self.old, 2 * dt / 3
-            base = [(4 * s - o) / 3 for s, o in zip(state, so)]
-            rest = [2 * e - eo for e, eo in zip(E, Eo)]
-            vo = self.velocity(so)
-            vstar = [2 * a - b for a, b in zip(vel, vo)]
+            so, Eo, vo, wo, ho = self.old
+            om = h / ho
+            gam = (1 + 2 * om) / (1 + om)
+            base = [((1 + om) * s - om * om / (1 + om) * o) / gam for s, o in zip(state, so)]
+            rest = [(1 + om) * e - om * eo for e, eo in zip(E, Eo)]
+            vstar = [(1 + om) * a - om * b for a, b in zip(vel, vo)]
+            wstar = None if w is None else (1 + om) * w - om * wo
+        c = h / gam
         new = []
         for k, ((D, cc), b, r) in enumerate(zip(self.lin, base, rest)):
-            rhs = b + c * r
             if k > 0:
-                new.append(rhs / (1 + c * (D * g.k2 + cc)))
-        D = self.lin[0][0]
-        pre = 1.0 + c * D * g.k2
+                new.append((b + c * r) / (1 + c * (D * g.k2 + cc)))
+        pre = 1.0 + c * self.lin[0][0] * g.k2
         shape = g.empty().shape
-
-        # the volume constraint (implicit): + c mu w (Int rho' - V0), w at this step; the
-        # preconditioner keeps the mean, so Int rho' = Int x
-        w = None if cp is None else cp.gain * g.backward(cp.w.copy())
-        w_now = w
-        if w is not None and not first and self.old_w is not None:
-            w = 2 * w - self.old_w            # extrapolated, as v: second order
-        w = None if w is None else c * w
+        # the volume constraint (implicit): + c mu w* (Int rho' - V0); the preconditioner
+        # keeps the mean, so Int rho' = Int x
+        cw = None if wstar is None else c * wstar
 
         def apply(x):
             self.products += 1
             y_hat = g.forward(x.reshape(shape).copy()) / pre
             out = x.reshape(shape) - c * self.drift(y_hat, vstar)
-            if w is not None:
-                out += w * g.integral(x.reshape(shape))
+            if cw is not None:
+                out += cw * g.integral(x.reshape(shape))
             return out.ravel()
 
         b_phys = g.backward((base[0] + c * rest[0]).copy())
-        if w is not None:
-            b_phys += w * self.m.V0
-        guess = (g.backward((pre * (2 * state[0] - self.old[0][0])).copy()) if not first
-                 else g.backward((pre * state[0]).copy()))
+        if cw is not None:
+            b_phys += cw * self.m.V0
+        guess = state[0] if first else (1 + h / self.old[4]) * state[0] - h / self.old[4] * \
+            self.old[0][0]
+        guess = g.backward((pre * guess).copy())
         # the correction to the extrapolated guess, its residual reduced by rtol
         n = b_phys.size
         r0 = b_phys.ravel() - apply(guess.ravel())
@@ -190,9 +203,55 @@ class ImplicitDrift:
         if info != 0:
             raise RuntimeError(f"GMRES did not converge (info {info})")
         x = guess.ravel() + dx
-        rho_hat = g.forward(x.reshape(shape).copy()) / pre
-        self.old, self.old_w = (state, E), w_now
-        return [rho_hat] + new
+        return [g.forward(x.reshape(shape).copy()) / pre] + new
+
+    def accept(self, state, h=None):
+        """``state`` (the one the last step started from) becomes the step before."""
+        E, vel, w = self._at(state, None)
+        self.old = (state, E, vel, w, self.dt if h is None else h)
+
+    def estimate(self, new, h, past):
+        """The step's error, Milne's way: (2/11) |new - the quadratic extrapolation of the
+        last three accepted states ``past`` = [(t, state), ...] to t + h| (the constant-step
+        ratio of SBDF2's error constant to the extrapolation's), by the model's norm."""
+        (t0, u0), (t1, u1), (t2, u2) = past[-3:]
+        t = t2 + h
+        l0 = (t - t1) * (t - t2) / ((t0 - t1) * (t0 - t2))
+        l1 = (t - t0) * (t - t2) / ((t1 - t0) * (t1 - t2))
+        l2 = (t - t0) * (t - t1) / ((t2 - t0) * (t2 - t1))
+        diffs = [(2 / 11) * (a - (l0 * x + l1 * y + l2 * z)) for a, x, y, z in zip(new, u0, u1, u2)]
+        return self.m.error_norm(self.g, diffs, new)
+
+
+def controlled_imex(grid, model, obs, state, t0, tol, t_span, rtol):
+    """``sbdf2-drift`` with its step controlled (:meth:`ImplicitDrift.estimate` against tol,
+    h scaled by 0.9 (tol/err)^(1/3) within [0.2, 2]), from h 0.01, the first two steps taken
+    without an estimate; steps stretched to land on each whole second after ``t0``."""
+    imex = ImplicitDrift(grid, model, 0.01, rtol)
+    t, mark, series, past = t0, t0 + 1.0, [], [(t0, state)]
+    h, accepted, rejected, wall = 0.01, 0, 0, time.perf_counter()
+    while t < t0 + t_span - 1e-9:
+        k = max(1, int(np.ceil((mark - t) / h - 1e-9)))
+        step = (mark - t) / k
+        new = imex.step(state, t, step)
+        err = imex.estimate(new, step, past) / tol if len(past) >= 3 else 0.0
+        factor = min(2.0, max(0.2, 0.9 * err ** (-1 / 3))) if err > 0 else 2.0
+        if err > 1.0:
+            rejected += 1
+            h = step * factor
+            continue
+        imex.accept(state, step)
+        state, t, accepted = new, (mark if k == 1 else t + step), accepted + 1
+        past = (past + [(t, state)])[-3:]
+        h = step * factor if len(past) >= 3 else step
+        if t == mark:
+            o = obs.compute(state, t)
+            series.append((t, o["overlap"], o["P"]))
+            mark += 1.0
+    print(json.dumps(dict(scheme="sbdf2-drift", tol=tol, accepted=accepted, rejected=rejected,
+                          products=imex.products, wall=time.perf_counter() - wall,
+                          series=series)), flush=True)
+    return 0
 
 
 def controlled(grid, linear, nonlinear, obs, state, t0, tol, t_span, stab, split=None):
@@ -232,7 +291,8 @@ def main(run, ckpt, scheme, dt, t_span, sets):
     sets = [x for x in sets if not x.startswith(("stab.", "split.", "gmres="))]
     if split_lam:
         sets.append("model.lambda=0")
-    run = Path(run)
+    fresh = ckpt.startswith("start:")      # the run's t = 0 state, its scene and bodies
+    run, ckpt = Path(run), ckpt.removeprefix("start:")
     path = run / "checkpoints" / ckpt
     header = collective_header(path, comm)
     raw = stored(json.loads(header["scene"]))
@@ -244,21 +304,27 @@ def main(run, ckpt, scheme, dt, t_span, sets):
     names, bodies = json.loads(header["fields"]), json.loads(header["bodies"])
     state, static = load_arrays(path, grid, names, bodies)
     problem = build(scene, grid=grid, V0=float(header["V0"]), static=static)
+    t_start = 0.0 if fresh else float(header["t"])
+    if fresh:
+        state = problem.state
     model = problem.model
     obs = Observables(problem, {0: 1.0})
-    first = obs.compute(state, float(header["t"]))
+    first = obs.compute(state, t_start)
     linear, nonlinear = stabilised(model, stab)
     split = Split(grid, problem, split_lam[0]) if split_lam else None
     if scheme == "adaptive":
-        return controlled(grid, linear, nonlinear, obs, state, float(header["t"]), dt, t_span,
+        return controlled(grid, linear, nonlinear, obs, state, t_start, dt, t_span,
                           stab, split)
+    if scheme == "sbdf2-adaptive":
+        return controlled_imex(grid, model, obs, state, t_start, dt, t_span,
+                               float(gm[0]) if gm else 1e-2)
     imex = None
     if scheme in ("sbdf2-drift", "imex-drift"):
         imex = ImplicitDrift(grid, model, dt, float(gm[0]) if gm else 1e-3,
                              order=2 if scheme == "sbdf2-drift" else 1)
     else:
         integ = make_integrator(scheme, grid, linear, dt)
-    t0 = t = float(header["t"])
+    t0 = t = t_start
     steps = int(round(t_span / dt))
     wall = time.perf_counter()
     series, skip, t_obs = [], min(5, steps // 4), 0.0    # the first steps compile kernels
@@ -266,7 +332,8 @@ def main(run, ckpt, scheme, dt, t_span, sets):
         if k == skip:
             wall = time.perf_counter()
         if imex is not None:
-            state = imex.step(state, t)
+            state, start = imex.step(state, t), state
+            imex.accept(start)
         else:
             state = (integ.step(state, t, nonlinear).state if split is None
                      else split.step(integ, state, t, nonlinear, dt).state)
