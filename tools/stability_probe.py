@@ -28,7 +28,8 @@ sets the factor by which the solve reduces the residual of the extrapolated gues
 CKPT ``start:ckpt_<step>.h5`` starts from the run's t = 0 state (built again from that
 checkpoint's scene, static fields and V0) instead.  SCHEME ``sbdf2-adaptive`` (DT: its tol)
 controls the step of ``sbdf2-drift`` (:func:`controlled_imex`) and prints a JSON line as
-``adaptive`` does.
+``adaptive`` does.  SCHEME ``cost`` (DT: repetitions) times a right-hand side against a
+GMRES product of ``sbdf2-drift``, alternating (:func:`product_cost`).
 One rank.  The state is the checkpoint's (rho and p spectral); the static fields are the
 checkpoint's too, so only model parameters that do not shape the bodies may change (lambda,
 alpha, beta, kappa, mu, tau, D_rho, D_p, numerics.constraint).  Prints one line: stable (and
@@ -223,6 +224,31 @@ class ImplicitDrift:
         return self.m.error_norm(self.g, diffs, new)
 
 
+def product_cost(grid, model, state, t, reps):
+    """Median ms of one right-hand side and of one GMRES product of ``sbdf2-drift`` (the
+    product as :meth:`ImplicitDrift.step` makes it, at dt 0.5), alternating, ``reps`` each."""
+    imex = ImplicitDrift(grid, model, 0.5)
+    vel = imex.velocity(state)
+    pre = 1.0 + (0.5 / 1.5) * model.linear_coefficients()[0][0] * grid.k2
+    x = grid.backward((pre * state[0]).copy())
+    times = {"rhs": [], "product": []}
+    for k in range(reps + 2):
+        tic = time.perf_counter()
+        model.nonlinear(state, t)
+        a = time.perf_counter()
+        y_hat = grid.forward(x.copy()) / pre
+        out = x - (0.5 / 1.5) * imex.drift(y_hat, vel)
+        out += grid.integral(x) * x
+        b = time.perf_counter()
+        if k >= 2:                  # the first two load kernels
+            times["rhs"].append(a - tic)
+            times["product"].append(b - a)
+    med = {k: 1e3 * float(np.median(v)) for k, v in times.items()}
+    print(json.dumps(dict(reps=reps, ms=med, product_per_rhs=med["product"] / med["rhs"])),
+          flush=True)
+    return 0
+
+
 def controlled_imex(grid, model, obs, state, t0, tol, t_span, rtol):
     """``sbdf2-drift`` with its step controlled (:meth:`ImplicitDrift.estimate` against tol,
     h scaled by 0.9 (tol/err)^(1/3) within [0.2, 2]), from h 0.01, the first two steps taken
@@ -315,6 +341,8 @@ def main(run, ckpt, scheme, dt, t_span, sets):
     if scheme == "adaptive":
         return controlled(grid, linear, nonlinear, obs, state, t_start, dt, t_span,
                           stab, split)
+    if scheme == "cost":        # a GMRES product against a right-hand side, DT: repetitions
+        return product_cost(grid, model, state, t_start, int(dt))
     if scheme == "sbdf2-adaptive":
         return controlled_imex(grid, model, obs, state, t_start, dt, t_span,
                                float(gm[0]) if gm else 1e-2)
