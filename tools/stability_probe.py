@@ -231,7 +231,13 @@ def product_cost(grid, model, state, t, reps):
     vel = imex.velocity(state)
     pre = 1.0 + (0.5 / 1.5) * model.linear_coefficients()[0][0] * grid.k2
     x = grid.backward((pre * state[0]).copy())
-    times = {"rhs": [], "product": []}
+    # the same product with held arrays and one compiled pass (what an integrator could do)
+    be, held = grid.backend, [grid.empty() for _ in range(6)]
+    y_held = grid.empty_spectral()
+    names = {"vx": vel[0], "vy": vel[1], "vz": vel[2], "u": held[0], "gx": held[1],
+             "gy": held[2], "gz": held[3], "x": x, "lam": imex.lam, "c": 0.5 / 1.5}
+    text = "x + c * (vx * gx + vy * gy + vz * gz + lam * u)"
+    times = {"rhs": [], "product": [], "product_fused": []}
     for k in range(reps + 2):
         tic = time.perf_counter()
         model.nonlinear(state, t)
@@ -240,12 +246,22 @@ def product_cost(grid, model, state, t, reps):
         out = x - (0.5 / 1.5) * imex.drift(y_hat, vel)
         out += grid.integral(x) * x
         b = time.perf_counter()
+        held[4][...] = x
+        grid.forward(held[4], y_held, overwrite_input=True)
+        np.divide(y_held, pre, out=y_held)
+        model.ops.values_and_gradient(y_held, held[0], held[1:4])
+        be.evaluate(text, names, out=held[5])
+        held[5] += grid.integral(x) * x
+        d = time.perf_counter()
         if k >= 2:                  # the first two load kernels
             times["rhs"].append(a - tic)
             times["product"].append(b - a)
+            times["product_fused"].append(d - b)
+    same = float(np.abs(held[5] - out).max() / np.abs(out).max())
     med = {k: 1e3 * float(np.median(v)) for k, v in times.items()}
-    print(json.dumps(dict(reps=reps, ms=med, product_per_rhs=med["product"] / med["rhs"])),
-          flush=True)
+    print(json.dumps(dict(reps=reps, ms=med, product_per_rhs=med["product"] / med["rhs"],
+                          fused_per_rhs=med["product_fused"] / med["rhs"],
+                          fused_vs_numpy_max_rel_diff=same)), flush=True)
     return 0
 
 
