@@ -271,7 +271,7 @@ def controlled_imex(grid, model, obs, state, t0, tol, t_span, rtol):
     without an estimate; steps stretched to land on each whole second after ``t0``."""
     imex = ImplicitDrift(grid, model, 0.01, rtol)
     t, mark, series, past = t0, t0 + 1.0, [], [(t0, state)]
-    h, accepted, rejected, wall = 0.01, 0, 0, time.perf_counter()
+    h, accepted, rejected, wall, sizes = 0.01, 0, 0, time.perf_counter(), []
     while t < t0 + t_span - 1e-9:
         k = max(1, int(np.ceil((mark - t) / h - 1e-9)))
         step = (mark - t) / k
@@ -283,6 +283,7 @@ def controlled_imex(grid, model, obs, state, t0, tol, t_span, rtol):
             h = step * factor
             continue
         imex.accept(state, step)
+        sizes.append(step)
         state, t, accepted = new, (mark if k == 1 else t + step), accepted + 1
         past = (past + [(t, state)])[-3:]
         h = step * factor if len(past) >= 3 else step
@@ -292,6 +293,8 @@ def controlled_imex(grid, model, obs, state, t0, tol, t_span, rtol):
             mark += 1.0
     print(json.dumps(dict(scheme="sbdf2-drift", tol=tol, accepted=accepted, rejected=rejected,
                           products=imex.products, wall=time.perf_counter() - wall,
+                          h_quantiles=[float(q) for q in np.quantile(sizes, [0, .1, .5, .9, 1])],
+                          s_at_1s_cap=float(sum(x for x in sizes if x > 1 - 1e-9)),
                           series=series)), flush=True)
     return 0
 
