@@ -22,9 +22,9 @@ SCHEME ``sbdf2-drift`` (``imex-drift``: first order) treats rho's drift and excl
 implicitly, -(alpha p + sum_b kappa_b grad Phi_b) . grad rho - rho lamPhi2 with p extrapolated,
 by GMRES preconditioned with the diffusion solve (:class:`ImplicitDrift`; the rest of the
 model explicit, the volume constraint implicit in the same solve: a rank-one term of the
-operator); ``gmres=R``
-sets the factor by which the solve reduces the residual of the extrapolated guess (default
-1e-3); it also prints the matrix-vector products.
+operator); ``gmres=R`` sets the factor by which the solve reduces the residual of the
+extrapolated guess (default 1e-3; 1e-2 with ``sbdf2-adaptive``); it also prints the
+matrix-vector products.
 CKPT ``start:ckpt_<step>.h5`` starts from the run's t = 0 state (built again from that
 checkpoint's scene, static fields and V0) instead.  SCHEME ``sbdf2-adaptive`` (DT: its tol)
 controls the step of ``sbdf2-drift`` (:func:`controlled_imex`) and prints a JSON line as
