@@ -125,17 +125,17 @@ class ImplicitDrift:
         self.old = None          # (state, E, v, mu w, h) of the step before
         self._here = None        # (state, what a step from it needs)
         self.products = 0
+        self._u, self._grad = grid.empty(), tuple(grid.empty() for _ in range(3))
 
     def velocity(self, state):
         """v = alpha p + a on the physical grid (p from its spectral coefficients)."""
         g = self.g
-        p = [g.backward(s.copy()) for s in state[1:4]]
+        p = [g.backward(s) for s in state[1:4]]        # the grid keeps its inputs
         return [self.alpha * pc + (ac if ac is not None else 0.0) for pc, ac in zip(p, self.a)]
 
     def drift(self, u_hat, vel):
-        """-v . grad u - lamPhi2 u, physical."""
-        u = self.g.backward(u_hat.copy())
-        gr = self.m.ops.gradient(u_hat)
+        """-v . grad u - lamPhi2 u, physical (u and grad u in one pass, into held arrays)."""
+        u, gr = self.m.ops.values_and_gradient(u_hat, self._u, self._grad)
         out = -(vel[0] * gr[0] + vel[1] * gr[1] + vel[2] * gr[2])
         if self.lam is not None:
             out -= self.lam * u
@@ -151,7 +151,7 @@ class ImplicitDrift:
         N, cp = rhs.arrays, rhs.coupling
         vel = self.velocity(state)
         E = [N[0] - g.forward(self.drift(state[0], vel))] + list(N[1:])
-        w = None if cp is None else cp.gain * g.backward(cp.w.copy())
+        w = None if cp is None else cp.gain * g.backward(cp.w)
         self._here = (state, (E, vel, w))
         return self._here[1]
 
@@ -177,25 +177,20 @@ class ImplicitDrift:
             if k > 0:
                 new.append((b + c * r) / (1 + c * (D * g.k2 + cc)))
         pre = 1.0 + c * self.lin[0][0] * g.k2
-        shape = g.empty().shape
         # the volume constraint (implicit): + c mu w* (Int rho' - V0); the preconditioner
         # keeps the mean, so Int rho' = Int x
         cw = None if wstar is None else c * wstar
-
-        def apply(x):
-            self.products += 1
-            y_hat = g.forward(x.reshape(shape).copy()) / pre
-            out = x.reshape(shape) - c * self.drift(y_hat, vstar)
-            if cw is not None:
-                out += cw * g.integral(x.reshape(shape))
-            return out.ravel()
-
-        b_phys = g.backward((base[0] + c * rest[0]).copy())
+        b_phys = g.backward(base[0] + c * rest[0], overwrite_input=True)
         if cw is not None:
             b_phys += cw * self.m.V0
+        shape = b_phys.shape
+
+        def apply(x):
+            return self.product(x.reshape(shape), pre, c, vstar, cw).ravel()
+
         guess = state[0] if first else (1 + h / self.old[4]) * state[0] - h / self.old[4] * \
             self.old[0][0]
-        guess = g.backward((pre * guess).copy())
+        guess = g.backward(pre * guess, overwrite_input=True)
         # the correction to the extrapolated guess, its residual reduced by rtol
         n = b_phys.size
         r0 = b_phys.ravel() - apply(guess.ravel())
@@ -204,7 +199,16 @@ class ImplicitDrift:
         if info != 0:
             raise RuntimeError(f"GMRES did not converge (info {info})")
         x = guess.ravel() + dx
-        return [g.forward(x.reshape(shape).copy()) / pre] + new
+        return [g.forward(x.reshape(shape)) / pre] + new
+
+    def product(self, x, pre, c, vstar, cw):
+        """The solve's operator on x: x - c J_v*(P^-1 x) [+ cw Int x], P = 1 + c D k^2."""
+        self.products += 1
+        g = self.g
+        out = x - c * self.drift(g.forward(x) / pre, vstar)
+        if cw is not None:
+            out += cw * g.integral(x)
+        return out
 
     def accept(self, state, h=None):
         """``state`` (the one the last step started from) becomes the step before."""
@@ -230,7 +234,7 @@ def product_cost(grid, model, state, t, reps):
     imex = ImplicitDrift(grid, model, 0.5)
     vel = imex.velocity(state)
     pre = 1.0 + (0.5 / 1.5) * model.linear_coefficients()[0][0] * grid.k2
-    x = grid.backward((pre * state[0]).copy())
+    x = grid.backward(pre * state[0], overwrite_input=True)
     # the same product with held arrays and one compiled pass (what an integrator could do)
     be, held = grid.backend, [grid.empty() for _ in range(6)]
     y_held = grid.empty_spectral()
@@ -242,9 +246,7 @@ def product_cost(grid, model, state, t, reps):
         tic = time.perf_counter()
         model.nonlinear(state, t)
         a = time.perf_counter()
-        y_hat = grid.forward(x.copy()) / pre
-        out = x - (0.5 / 1.5) * imex.drift(y_hat, vel)
-        out += grid.integral(x) * x
+        out = imex.product(x, pre, 0.5 / 1.5, vel, x)       # x standing in for c mu w
         b = time.perf_counter()
         held[4][...] = x
         grid.forward(held[4], y_held, overwrite_input=True)
