@@ -11,6 +11,8 @@ spectral arrays; it knows neither the geometry nor the biology.
   part exact, the rest second order.
 * ``adaptive`` -- ETDRK2 with an embedded ETD-Euler error estimate and step-size control to
   ``time.tol``.
+* ``sbdf2`` -- variable-step SBDF2 with the model's drift implicit, the same control
+  (:mod:`phagompi.core.sbdf2`).
 
 **A stiff global coupling, treated linearly implicitly.**  ``N`` returns its arrays (a list) or
 an :class:`Rhs`: the arrays and a :class:`Coupling`, a part ``-g w(u) e(u)`` of one
@@ -42,9 +44,7 @@ element-wise update texts (``STAGE``, ``CORRECT``, ...), evaluated by ``grid.bac
 needs; :meth:`Integrator.set_dt` caches them for the last few step sizes.  The adaptive
 scheme, whose dt changes every step, makes them on the distinct values of k^2 only and
 spreads them with one gather each (:meth:`Integrator.k2_table`): the same bits as on the
-whole grid, without the transcendental functions per mode (14.6 ms against 111 ms per new dt
-at 64^3; in the demo's run loop the adaptive step still costs 1.56x a fixed one per right-hand
-side, as before: docs/benchmarks.md, Step cost).  ``arrays``: the
+whole grid, without the transcendental functions per mode (docs/benchmarks.md).  ``arrays``: the
 spectral arrays a step holds at its peak per state component (state, stages, right-hand
 sides) and the real spectral-shaped factors per linear coefficient (what the memory estimate
 counts).
@@ -54,17 +54,11 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
-from typing import NamedTuple
 
-
-class StepResult(NamedTuple):
-    """What one call of :meth:`Integrator.step` gives: the new state (the old one when the
-    step was rejected), the error estimate (nan for a scheme without one) and the verdict."""
-
-    state: list
-    error: float = math.nan
-    accepted: bool = True
+from phagompi.core.sbdf2 import SBDF2
+# the types every scheme shares, re-exported
+from phagompi.core.stepping import (FAC_MAX, Coupling, Rhs, StepResult, as_rhs,  # noqa: F401
+                                    relative_rms)
 
 
 def _phi_functions(xp, z):
@@ -85,56 +79,12 @@ def _scalar_factors(z):
     return math.exp(z), em1 / z, (em1 - z) / (z * z)
 
 
-class Coupling(NamedTuple):
-    """The stiff global part ``-gain * w * excess`` of component ``index`` of a right-hand side.
-
-    ``w``: its spatial profile (spectral); ``excess``: ``e(u) = Int u_index - I0``; ``source``:
-    ``Int N_index`` without the coupling; ``weight``: ``Int w`` (physical integrals);
-    ``target``: I0."""
-
-    index: int
-    gain: float
-    w: object
-    excess: float
-    source: float
-    weight: float
-    target: float = 0.0     # I0 (read only where the component's linear part decays)
-
-
-@dataclass
-class Rhs:
-    """The spectral arrays of ``N(u)``, with the :class:`Coupling` that they leave out (or None)."""
-
-    arrays: list
-    coupling: Coupling | None = None
-
-
-def as_rhs(n):
-    """An :class:`Rhs` from what ``N`` returned (a list of arrays has no coupling)."""
-    if isinstance(n, Rhs):
-        return n
-    if isinstance(n, (list, tuple)):
-        return Rhs(list(n))
-    raise TypeError(f"a right-hand side is a list of arrays or an Rhs, not {type(n).__name__}")
-
-
 def coupled(text, **parts):
     """``text`` with each right-hand side name ``n`` of ``parts`` (n -> (gain, w)) replaced by
     ``(n - gain * w)``: the update of the coupled component."""
     for name, (gain, w) in parts.items():
         text = re.sub(rf"\b{name}\b", f"({name} - {gain} * {w})", text)
     return text
-
-
-def relative_rms(grid, differences, state):
-    """The default error of an adaptive step: ``max_i RMS(E_i) / RMS(state[0])`` over the
-    differences ``E_i`` of the embedded solutions (an iterable, read once; RMS over the box, by
-    Parseval)."""
-    err2 = 0.0
-    for diff in differences:
-        err2 = max(err2, grid.spectral_sum_squares(diff))
-    scale = max(grid.spectral_sum_squares(state[0]), 1e-300)
-    return (err2 / scale) ** 0.5
 
 
 FACTOR_CACHE = 4   # step sizes whose factors are kept (an adaptive run revisits a few)
@@ -232,8 +182,7 @@ class Integrator:
 
     def groups(self, skip=None):
         """The components' indices grouped by linear coefficient (so by factors), ``skip``
-        left out: each group's updates run as one pass (``Backend.evaluate_each``) that reads
-        the shared factors once."""
+        left out: each group's updates run as one pass that reads the shared factors once."""
         out = {}
         for i, coef in enumerate(self.linear):
             if i != skip:
@@ -365,8 +314,7 @@ class AdaptiveETDRK2(ETDRK2):
     (whose coupled mode is implicit Euler, so the estimate stays bounded where an explicit
     Euler's would not).  The error of a step is ``norm(grid, differences, state)`` of the
     components' E_i (default :func:`relative_rms`, ``max_i RMS(E_i) / RMS(state[0])``); a
-    step is accepted when it is <= ``tol`` (a norm reads the differences and must not write into
-them: an uncoupled component's new value is formed from its difference).  The next
+    step is accepted when it is <= ``tol`` (a norm must not write into the differences).  The next
     step is ``dt * clip(0.9 (tol/err)^(1/2), 0.2, 1.5)`` (no growth right after a rejection),
     at most ``dt_max``.
     """
@@ -424,18 +372,21 @@ them: an uncoupled component's new value is formed from its difference).  The ne
         return StepResult(state, err, False)
 
 
-FAC_MAX = 1.5   # growth cap: near the explicit stability limit larger caps were rejected often
-
-SCHEMES = {"paper": PaperScheme, "etdrk2": ETDRK2, "adaptive": AdaptiveETDRK2}
+SCHEMES = {"paper": PaperScheme, "etdrk2": ETDRK2, "adaptive": AdaptiveETDRK2, "sbdf2": SBDF2}
 
 
-def make_integrator(name, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8, norm=None):
+def make_integrator(name, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8, norm=None,
+                    krylov_rtol=1e-2):
     """The integrator ``name`` of :data:`SCHEMES`; ``tol``, ``dt_max``, ``dt_min`` and the
-    error ``norm`` (default :func:`relative_rms`) are the adaptive one's."""
+    error ``norm`` (default :func:`relative_rms`) are the adaptive ones' (``krylov_rtol``:
+    sbdf2's)."""
     try:
         cls = SCHEMES[name]
     except KeyError:
         raise ValueError(f"time.scheme = {name!r}: allowed values are {', '.join(SCHEMES)}") from None
+    if getattr(cls, "implicit", False):
+        return cls(grid, linear, dt, tol=tol, dt_max=dt_max, dt_min=dt_min, norm=norm,
+                   krylov_rtol=krylov_rtol)
     if cls.adaptive:
         return cls(grid, linear, dt, tol=tol, dt_max=dt_max, dt_min=dt_min, norm=norm)
     return cls(grid, linear, dt)

@@ -5,8 +5,10 @@ One file per checkpoint, ``OUT/checkpoints/ckpt_<step>.h5``, written collectivel
 restarts on M:
 
 * ``/state/<name>``: the spectral coefficients of every evolving field (rho, px, py, pz): with
-  the attributes, the exact integrator state (every scheme is one-step; the adaptive one's
-  step-size controller adds its next step, ``dt_next``, given by the caller in ``extra_attrs``);
+  the attributes, the exact integrator state (the adaptive schemes' step-size controllers add
+  their next step, ``dt_next``, given by the caller in ``extra_attrs``);
+* ``/history/<name>``: for a two-step scheme (``sbdf2``), the state of the step before, with
+  ``history_t`` and ``history_h`` (its time, the step from it) among the attributes;
 * ``/static/<body>/Phi`` and ``Psi`` (real space): the static fields exactly as used;
 * attributes: t, step, dt, V0, the resolved scene (JSON), code and format version, the rank
   count and decomposition of the writer, and ``observables_rows``: how many data rows of
@@ -118,10 +120,11 @@ def _read_distributed(f, name, grid, slices, path):
     return grid.backend.from_host(block)
 
 
-def write_checkpoint(directory, sim, keep=2, extra_attrs=None, observables_rows=0):
+def write_checkpoint(directory, sim, keep=2, extra_attrs=None, observables_rows=0, history=None):
     """Write the state of ``sim`` (a :class:`~phagompi.simulation.loop.Simulation`: its
     ``problem``, ``grid``, ``t``, ``step`` and ``integrator``) collectively; returns the final
-    path.  ``observables_rows``: the data rows of observables.csv a resume keeps."""
+    path.  ``observables_rows``: the data rows of observables.csv a resume keeps; ``history``:
+    a two-step scheme's state of the step before (``/history/<name>``, spectral)."""
     pr, grid = sim.problem, sim.grid
     comm = grid.comm
     directory = Path(directory)
@@ -153,6 +156,9 @@ def write_checkpoint(directory, sim, keep=2, extra_attrs=None, observables_rows=
         for name, s in zip(pr.model.names, pr.state):
             _write_distributed(f, f"state/{name}", grid, s, grid.spectral_slices, grid.spectral_shape,
                                grid.complex_dtype)
+        for name, s in zip(pr.model.names, history or ()):
+            _write_distributed(f, f"history/{name}", grid, s, grid.spectral_slices,
+                               grid.spectral_shape, grid.complex_dtype)
         for b in pr.model.bodies:
             key = b.name.replace(" ", "_")
             _write_distributed(f, f"static/{key}/Phi", grid, b.Phi, grid.physical.slices,
@@ -258,3 +264,15 @@ def load_arrays(path, grid, names, bodies):
                    if f"static/{key}/Psi" in f else phi)
             static[bname] = (phi, psi)
     return state, static
+
+
+def load_history(path, grid, names):
+    """A two-step scheme's state of the step before from a checkpoint that holds one
+    (``/history/<name>``, verified), else None."""
+    path = Path(path)
+    with h5py.File(path, "r", driver="mpio", comm=grid.comm) as f:
+        if "history" not in f:
+            return None
+        return [grid.xp.ascontiguousarray(
+            _read_distributed(f, f"history/{name}", grid, grid.spectral_slices, path)
+            .astype(grid.complex_dtype)) for name in names]

@@ -42,6 +42,7 @@ import logging
 from dataclasses import dataclass, field
 
 from phagompi.core.kernels import expressions, jit
+from phagompi.core.sbdf2 import Implicit
 from phagompi.core.timesteppers import Coupling, Rhs, relative_rms
 from phagompi.physics import terms
 from phagompi.physics.parameters import Parameters
@@ -50,6 +51,9 @@ from phagompi.physics.static_fields import interface_width
 __all__ = ["Body", "Parameters", "PhagocytosisModel", "WorkArrays", "held_arrays"]
 
 _log = logging.getLogger("phagompi.kernels")
+
+#: real arrays :meth:`PhagocytosisModel.drift` holds (u, grad u, J(u))
+DRIFT_ARRAYS = 5
 
 #: how the integrator may treat the volume constraint (``numerics.constraint``)
 CONSTRAINTS = ("implicit", "explicit")
@@ -149,6 +153,8 @@ class PhagocytosisModel:
             line + ("; the right-hand side in one fused loop" if self._fuse else ""))
         self.active = []
         self._work = None
+        self.implicit_drift = False     # rho's drift handed to the integrator (split_drift)
+        self._drift_work = None
         self.activate(0.0)
 
     # ---------------------------------------------------------------- set-up
@@ -187,6 +193,21 @@ class PhagocytosisModel:
         if [id(b) for b in active] == [id(b) for b in self.active] and t > 0:
             return False
         self.active = active
+        self._bind(active)
+        return True
+
+    def split_drift(self, on=True):
+        """Leave rho's drift, the terms with an implicit share (:attr:`terms.Term.implicit`:
+        ratcheting, adhesion, excluded volume), J(rho) = -(alpha p + a) . grad rho - lamPhi2 rho,
+        out of :meth:`nonlinear`'s arrays and hand it over as an
+        :class:`~phagompi.core.sbdf2.Implicit` part (for ``sbdf2``), or (``on`` False) put it
+        back."""
+        if bool(on) != self.implicit_drift:
+            self.implicit_drift = bool(on)
+            self._bind(self.active)
+
+    def _bind(self, active):
+        """Bind the terms on for the bodies ``active`` and generate their texts."""
         setting = terms.Setting(self.params, self.evolve_actin, tuple(active))
         self.active_terms, bound, selected = terms.activate(setting)
         # the fields the bindings make go into the grid's own arrays (each in its own cache
@@ -202,8 +223,10 @@ class PhagocytosisModel:
                 bound[name] = adopted[id(value)][1]
         sources = len(selected.get("actin_source", ()))
         pointwise = [n for n in self.active_terms if not terms.TERMS[n].spectral]
+        split = [n for n in pointwise if self.implicit_drift and terms.TERMS[n].implicit]
         self._rho_text = terms.rho_expression(
-            [n for n in pointwise if terms.TERMS[n].equation == "rho"])
+            [n for n in pointwise if terms.TERMS[n].equation == "rho" and n not in split])
+        self._velocity_texts, self._drift_text = terms.drift_expressions(split)
         self._temps, self._actin_texts = ([], [None] * 3)
         if self.evolve_actin:
             self._temps, self._actin_texts = terms.actin_expressions(
@@ -226,7 +249,6 @@ class PhagocytosisModel:
             self._loop = jit.FusedLoop(self._temps, [self._rho_text] + [
                 e or "0.0 * gx" for e in self._actin_texts]
                 + [terms.DOUBLE_WELL_WEIGHT] * self.implicit_constraint)
-        return True
 
     def _check_contract(self):
         """Every name the generated texts read has a value (the registry's contract)."""
@@ -330,7 +352,23 @@ class PhagocytosisModel:
         if self.implicit_constraint:
             integral, source, weight = g.spectral_integrals(state[0], out[0], w_hat)
             coupling = Coupling(0, self.params.mu, w_hat, integral - self.V0, source, weight)
-        return Rhs(out, coupling)
+        implicit = None
+        if self._drift_text is not None:      # split_drift: the velocity from this state's p
+            vel = tuple(g.backend.evaluate(text, v) for text in self._velocity_texts or ())
+            implicit = Implicit(0, vel, self.drift)
+        return Rhs(out, coupling, implicit)
+
+    def drift(self, velocity, u_hat):
+        """J(u) = -v . grad u - lamPhi2 u on the physical grid (the implicit share of rho's
+        drift terms, :func:`terms.drift_expressions`) for the velocity ``velocity`` (three
+        physical arrays, or none), into an array held for the next call."""
+        if self._drift_work is None:
+            self._drift_work = [self.grid.empty() for _ in range(DRIFT_ARRAYS)]
+        d = self._drift_work
+        u, grad = self.ops.values_and_gradient(u_hat, d[0], d[1:4])
+        v = dict(self._variables, rho=u, gx=grad[0], gy=grad[1], gz=grad[2])
+        v.update(zip(("vx", "vy", "vz"), velocity))
+        return self.grid.backend.evaluate(self._drift_text, v, out=d[4])
 
     def _separate_passes(self, state, grad_rho, scratch, out):
         """The element-wise terms pass by pass (numexpr, CUDA, or where the fused loop does

@@ -81,7 +81,11 @@ class Term:
     on at all; ``bodies(body)`` selects the active bodies it sums over (None: a term of no
     body; else the term is on only while it selects one); ``bind(bodies)`` gives the values
     of the names in ``makes`` (arrays it allocates, summed over the selected bodies) and
-    ``borrows`` (the bodies' own arrays), templates expanded per selected body."""
+    ``borrows`` (the bodies' own arrays), templates expanded per selected body.
+
+    ``implicit``: for a term linear in rho, ``(kind, text)`` of its share of the drift
+    operator J(u) = -v . grad u - r u that a scheme may treat implicitly (``sbdf2``):
+    ``("velocity", v_i)`` or ``("rate", r)``."""
 
     name: str
     equation: str
@@ -96,6 +100,7 @@ class Term:
     bind: Callable = None
     makes: tuple = ()
     borrows: tuple = ()
+    implicit: tuple = ()
     variables: dict = field(init=False, compare=False, repr=False)
 
     def __post_init__(self):
@@ -189,14 +194,14 @@ DOUBLE_WELL = Term(
 ACTIN_RATCHETING = Term(
     "actin_ratcheting", "rho", """-alpha p . grad rho: actin pushing the membrane outwards.""",
     parts=("-alpha * (px * gx + py * gy + pz * gz)",), reads=("alpha", "p{i}", "g{i}"),
-    when=lambda s: s.evolve_actin and s.params.alpha > 0)
+    when=lambda s: s.evolve_actin and s.params.alpha > 0, implicit=("velocity", "alpha * p{i}"))
 
 ADHESION = Term(
     "adhesion", "rho", """-sum_b kappa_b grad Phi_b . grad rho: receptor-ligand adhesion.
 
     The kappa-weighted gradients of the active bodies are summed once per activation (a{i}).""",
     parts=("-(ax * gx + ay * gy + az * gz)",), reads=("a{i}", "g{i}"),
-    bodies=lambda b: b.kappa > 0, makes=("a{i}",),
+    bodies=lambda b: b.kappa > 0, makes=("a{i}",), implicit=("velocity", "a{i}"),
     bind=lambda bs: {f"a{c}": sum(b.kappa * b.grad[i] for b in bs)
                      for i, c in enumerate(COMPONENTS)})
 
@@ -205,7 +210,7 @@ EXCLUDED_VOLUME = Term(
 
     From the interaction energy lambda/2 Int rho^2 Phi^2; summed once per activation.""",
     parts=("-rho * lamPhi2",), reads=("rho", "lamPhi2"),
-    bodies=lambda b: b.lam > 0, makes=("lamPhi2",),
+    bodies=lambda b: b.lam > 0, makes=("lamPhi2",), implicit=("rate", "lamPhi2"),
     bind=lambda bs: {"lamPhi2": sum(b.lam * b.Phi ** 2 for b in bs)})
 
 SURFACE_TENSION_CORRECTION = Term(
@@ -311,6 +316,22 @@ def held_arrays(setting):
 def rho_expression(names):
     """One expression for the sum of the element-wise rho terms ``names`` (in registry order)."""
     return fused_sum(tuple(text for t in _pointwise(names, "rho") for text in t.texts()))
+
+
+def drift_expressions(names):
+    """(the velocity's x, y, z texts or None, the text of J(u) = -v . grad u - r u reading
+    ``vx``, ``vy``, ``vz``, ``gx``..., ``rho``) of the implicit shares of the terms ``names``
+    (:attr:`Term.implicit`), or (None, None) where none has one.  The velocity texts read the
+    model's names; J reads the velocity as ``v{i}`` and the rate as the terms' own names."""
+    shares = [TERMS[n].implicit for n in names if TERMS[n].implicit]
+    velocity = [text for kind, text in shares if kind == "velocity"]
+    rates = [text for kind, text in shares if kind == "rate"]
+    if not shares:
+        return None, None
+    parts = ("-(vx * gx + vy * gy + vz * gz)",) if velocity else ()
+    parts += tuple(f"-rho * {r}" for r in rates)
+    v = [fused_sum(tuple(expand(t, i=i) for t in velocity)) for i in COMPONENTS] if velocity else None
+    return v, fused_sum(parts)
 
 
 def actin_expressions(names, bodies):

@@ -40,8 +40,8 @@ class Progress:
 class Checkpointer:
     """Action: a checkpoint of the run in the run directory ``rundir`` (see
     :mod:`phagompi.io.checkpoint`), with what a resume needs besides the fields: A_full (and its
-    estimated error), the rows of the observables to keep, the snapshot count and the step-size
-    controller's next dt."""
+    estimated error), the rows of the observables to keep, the snapshot count, the step-size
+    controller's next dt and a two-step scheme's step before."""
 
     def __init__(self, rundir, keep, full, output, snapshots, errors=None):
         self.rundir, self.keep, self.full, self.errors = rundir, keep, full, errors or {}
@@ -55,8 +55,12 @@ class Checkpointer:
                  "snapshots": self.snapshots.index if self.snapshots is not None else 0}
         if sim.adaptive:
             extra["dt_next"] = sim.integrator.dt_next      # the step-size controller's state
+        history = getattr(sim.integrator, "history", lambda: None)()   # a two-step scheme's
+        if history is not None:
+            extra["history_t"], extra["history_h"] = history[1], history[2]
         path = write_checkpoint(self.rundir.checkpoints, sim, keep=self.keep, extra_attrs=extra,
-                                observables_rows=self.output.rows_kept)
+                                observables_rows=self.output.rows_kept,
+                                history=None if history is None else history[0])
         if sim.final and not sim.trigger.startswith("signal"):
             sim.log(f"checkpoint {path} (end of run, t = {sim.t:g} s)")
         else:

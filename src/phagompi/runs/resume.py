@@ -13,7 +13,8 @@ from pathlib import Path
 from mpi4py import MPI
 
 from phagompi import __version__
-from phagompi.io.checkpoint import CheckpointError, collective_header, load_arrays, newest_valid
+from phagompi.io.checkpoint import (CheckpointError, collective_header, load_arrays, load_history,
+                                   newest_valid)
 from phagompi.io.rundir import RunDirectory
 from phagompi.runs.run import check_schedules, execute
 from phagompi.setup.build import build, make_grid
@@ -48,6 +49,7 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     grid = make_grid(scene, comm)
     names, bodies = json.loads(header["fields"]), json.loads(header["bodies"])
     state, static = load_arrays(path, grid, names, bodies)
+    history = load_history(path, grid, names) if "history_h" in header else None
     problem = build(scene, grid=grid, V0=float(header["V0"]), static=static, log=log)
     if problem.model.names != names:
         raise CheckpointError(f"{path}: holds fields {names}, this scene evolves {problem.model.names}")
@@ -58,7 +60,7 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     full = {int(k): v for k, v in json.loads(header["a_full"]).items()}
     errors = {int(k): v for k, v in json.loads(header.get("a_full_error", "{}")).items()}
     rundir.write_scene(to_toml(scene), comm)
-    return execute(problem, rundir, full, log, header=header, errors=errors)
+    return execute(problem, rundir, full, log, header=header, errors=errors, history=history)
 
 
 def resumed_scene(path, saved, overrides, own=None, own_path=RunDirectory.SCENE):

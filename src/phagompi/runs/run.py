@@ -113,11 +113,14 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
 
 def integrator_for(problem):
     """The scene's time integrator (time.scheme, dt, tol) for the problem's linear part, with
-    the model's error norm for the adaptive one."""
+    the model's error norm for the adaptive ones; for ``sbdf2`` the model hands it rho's drift
+    as an implicit part (:meth:`~phagompi.physics.model.PhagocytosisModel.split_drift`)."""
     t = problem.scene["time"]
-    return make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(), t["dt"],
-                           tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"],
-                           norm=problem.model.error_norm)
+    integ = make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(),
+                            t["dt"], tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"],
+                            norm=problem.model.error_norm, krylov_rtol=t["krylov_rtol"])
+    problem.model.split_drift(getattr(integ, "implicit", False))
+    return integ
 
 
 def check_schedules(scene):
@@ -135,15 +138,17 @@ def check_schedules(scene):
             stride(every, t["dt"], key)
 
 
-def make_simulation(problem, rundir, full, log, header=None, signals=None, errors=None):
+def make_simulation(problem, rundir, full, log, header=None, signals=None, errors=None,
+                    history=None):
     """The Simulation of a run in ``rundir``, every output attached as a callback.
 
     The integrator is the scene's ``time.scheme``; the callbacks, in order: the finite check,
     the observables (``time.output_every``, with the rho-range check), progress lines
     (``time.progress_every``), snapshots (``output.snapshot_every``, from t = 0), checkpoints
     (``output.checkpoint_every``, ``output.checkpoint_wall``, at the end and on a signal) and the
-    presentation of particles.  ``header``: the checkpoint a resume starts from; ``errors``:
-    A_full's estimated error per particle (written to the checkpoints)."""
+    presentation of particles.  ``header``: the checkpoint a resume starts from (``history``:
+    the state of its step before, for a two-step scheme); ``errors``: A_full's estimated error
+    per particle (written to the checkpoints)."""
     rundir = RunDirectory(rundir)
     comm = problem.grid.comm
     scene = problem.scene
@@ -155,6 +160,9 @@ def make_simulation(problem, rundir, full, log, header=None, signals=None, error
         start = dict(t0=float(header["t"]), step0=int(header["step"]))
         if "dt_next" in header and integ.adaptive:
             integ.dt_next = float(header["dt_next"])
+        if history is not None:          # a two-step scheme's step before (sbdf2)
+            integ.restore(history, float(header["history_t"]), float(header["history_h"]),
+                          problem.model.nonlinear)
     sim = Simulation(problem, integ, t["t_end"], log=log, signals=signals, **start)
     obs = Observables(problem, full)
     keep_rows = int(header["observables_rows"]) if header is not None else None
@@ -179,7 +187,7 @@ def make_simulation(problem, rundir, full, log, header=None, signals=None, error
     return sim
 
 
-def execute(problem, rundir, full, log, header=None, errors=None):
+def execute(problem, rundir, full, log, header=None, errors=None, history=None):
     """Run a built problem into ``rundir`` to time.t_end (from ``header``'s checkpoint on a
     resume), keeping run.status; returns the exit status."""
     rundir = RunDirectory(rundir)
@@ -191,7 +199,8 @@ def execute(problem, rundir, full, log, header=None, errors=None):
     comm = problem.grid.comm
     flag = SignalFlag().install()
     try:
-        sim = make_simulation(problem, rundir, full, log, header, signals=flag, errors=errors)
+        sim = make_simulation(problem, rundir, full, log, header, signals=flag, errors=errors,
+                              history=history)
         wall0 = time.perf_counter()
         rundir.set_status("running", comm)
         sim.run()
@@ -212,6 +221,13 @@ def execute(problem, rundir, full, log, header=None, errors=None):
                                   "volume": float("nan"), "overlap": float("nan")}
     log(f"done: t = {last['t']:g} s, {a_text(last)}, P = {last['P']:.4f}, volume "
         f"{last['volume']:.1f} ({100 * (last['volume'] / problem.model.V0 - 1):+.2f} % of V0), "
-        f"{sim.step} steps, {sim.rhs_evaluations} RHS evaluations, {wall:.1f} s wall; "
-        f"observables in {rundir.observables_path}")
+        f"{sim.step} steps, {sim.rhs_evaluations} RHS evaluations{_krylov(sim.integrator)}, "
+        f"{wall:.1f} s wall; observables in {rundir.observables_path}")
     return 0
+
+
+def _krylov(integ):
+    """``, 1234 Krylov products (0 failed solves)`` for an implicit scheme, else nothing."""
+    if not getattr(integ, "implicit", False):
+        return ""
+    return f", {integ.products} Krylov products ({integ.failed_solves} failed solves)"

@@ -15,7 +15,7 @@ from phagompi.core.errors import ResourceError
 from phagompi.core.fft import transfer_method
 from phagompi.core.kernels import jit
 from phagompi.core.timesteppers import SCHEMES
-from phagompi.physics.model import Body, Parameters, held_arrays
+from phagompi.physics.model import DRIFT_ARRAYS, Body, Parameters, held_arrays
 from phagompi.setup import memory_probes
 
 MiB = 2.0 ** 20
@@ -83,6 +83,8 @@ def array_counts(scene):
     :func:`estimate_memory`)."""
     params, bodies, actin, own_psi = model_of(scene)
     real = held_arrays(params, bodies, actin, own_psi) + OBSERVABLE_ARRAYS
+    if getattr(SCHEMES[scene["time"]["scheme"]], "implicit", False):     # sbdf2: its Krylov
+        real += SCHEMES[scene["time"]["scheme"]].real_arrays() + DRIFT_ARRAYS  # basis, J's
     stages, factors = SCHEMES[scene["time"]["scheme"]].arrays
     if scene["numerics"]["reference"] == "auto" and scene["particles"]:
         ref = SCHEMES["etdrk2"].arrays                       # the reference runs ETDRK2

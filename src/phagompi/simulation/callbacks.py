@@ -178,9 +178,15 @@ def add_standard_callbacks(sim, output_every, observables=None, writers=(), rows
                          name="observables", initial=True, final=True)
     if problem.pending:
         sim.add_callback(Schedule.times(appear_times(problem), key="particles.appear_time"),
-                         lambda s: present_particles(s.problem, s.t, s.log),
-                         name="particle presentation", callsite="before_step")
+                         present, name="particle presentation", callsite="before_step")
     return output
+
+
+def present(sim):
+    """Action: the particles due presented; a two-step integrator forgets the step before
+    (the right-hand side has changed at this time: its next step is a one-step one)."""
+    if present_particles(sim.problem, sim.t, sim.log) and hasattr(sim.integrator, "reset"):
+        sim.integrator.reset()
 
 
 def standard_simulation(problem, integrator, t_end, output_every, observables=None, writers=(),

@@ -14,8 +14,10 @@ Usage::
 the step count sets the time (``t = step dt``, so scheduled times are exact multiples; t_end
 must be a multiple of dt); with an adaptive integrator the steps land exactly on every time a
 callback's schedule names (outputs, snapshots, checkpoints, particle appear times) and on
-t_end; a rejected step is retried with the integrator's smaller ``dt_next`` and recorded
-(one line in the log's record only, see :class:`Simulation`; the progress line counts them).
+t_end (a multistep integrator, one with a ``max_ratio``, in equal steps to each such time, and
+never more than ``max_ratio`` times its last step); a rejected step is retried with the
+integrator's smaller ``dt_next`` and recorded (one line in the log's record only, see
+:class:`Simulation`; the progress line counts them).
 
 An action is a callable ``action(sim)``.  After each step the loop fires, in the order they
 were added, every after-step callback whose schedule is due; an action attached with several
@@ -34,6 +36,7 @@ unstable) every action with a ``close()`` method is closed.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -220,14 +223,19 @@ class Simulation:
             return
         t_event = min([self.t_end] + [cb.schedule.next_time(self.t, self.eps)
                                       for cb in self._callbacks if cb.schedule is not None])
+        ratio = getattr(integ, "max_ratio", None)
         while True:
             dt_try = integ.dt_next
             dt = min(dt_try, t_event - self.t)
+            if ratio is not None and dt < t_event - self.t:
+                # a multistep scheme: equal steps to the event, not a short last one (the
+                # step ratio of its next step must stay below its max_ratio)
+                dt = (t_event - self.t) / math.ceil((t_event - self.t) / dt_try)
             new, err, ok = integ.step(pr.state, self.t, nonlinear, dt)
             if ok:
                 if dt < dt_try:
                     # a step shortened to land on an event says little about the next one
-                    integ.dt_next = dt_try
+                    integ.dt_next = dt_try if ratio is None else min(dt_try, ratio * dt)
                 break
             self.rejections += 1
             self.record(f"rejected step at t = {self.t:.6g} s: dt = {dt:.3g} s, error {err:.3g} "
