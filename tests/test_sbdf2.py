@@ -129,6 +129,26 @@ SBDF2 = [x for x in SMALL if not x.startswith("time.")] + [
     "time.scheme=sbdf2", "time.dt=0.01", "time.tol=1e-4", "time.progress_every=100"]
 
 
+def test_outputs_cost_sbdf2_few_steps(tmp_path):
+    # the run lands on its 0.5 s outputs in equal steps and lets its controller grow the step:
+    # about as many steps as the integrator stepped by hand straight to t_end, no loop (a loop
+    # that kept the step it had before each landing froze it at the first: 2x the steps)
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("one rank")
+    from phagompi.runs.run import integrator_for
+    assert run_scene("demo", SBDF2 + ["time.t_end=4"], tmp_path / "run") == 0
+    rows = list(csv.DictReader(open(tmp_path / "run" / "observables.csv")))
+    assert [float(r["t"]) for r in rows] == pytest.approx([0.5 * i for i in range(9)])
+    pr = build(load_scene("demo", SBDF2 + ["time.t_end=4"]))
+    integ, state, t, straight = integrator_for(pr), pr.state, 0.0, 0
+    while t < 4.0 - 1e-9:
+        dt = min(integ.dt_next, 4.0 - t)
+        r = integ.step(state, t, pr.model.nonlinear, dt)
+        if r.accepted:
+            state, t, straight = r.state, t + dt, straight + 1
+    assert straight > 20 and int(rows[-1]["step"]) <= 1.25 * straight, (rows[-1]["step"], straight)
+
+
 @pytest.mark.mpi
 def test_sbdf2_restarts_bit_for_bit_with_the_step_before(tmp_path_factory):
     base = shared_tmp(tmp_path_factory, "sbdf2-bitwise")

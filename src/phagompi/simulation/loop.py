@@ -14,8 +14,8 @@ Usage::
 the step count sets the time (``t = step dt``, so scheduled times are exact multiples; t_end
 must be a multiple of dt); with an adaptive integrator the steps land exactly on every time a
 callback's schedule names (outputs, snapshots, checkpoints, particle appear times) and on
-t_end (a multistep integrator, one with a ``max_ratio``, in equal steps to each such time, and
-never more than ``max_ratio`` times its last step); a rejected step is retried with the
+t_end (a multistep integrator, one with a ``max_ratio``, in equal steps to each such time, its
+controller's proposals kept); a rejected step is retried with the
 integrator's smaller ``dt_next`` and recorded (one line in the log's record only, see
 :class:`Simulation`; the progress line counts them).
 
@@ -233,9 +233,10 @@ class Simulation:
                 dt = (t_event - self.t) / math.ceil((t_event - self.t) / dt_try)
             new, err, ok = integ.step(pr.state, self.t, nonlinear, dt)
             if ok:
-                if dt < dt_try:
+                if dt < dt_try and ratio is None:
                     # a step shortened to land on an event says little about the next one
-                    integ.dt_next = dt_try if ratio is None else min(dt_try, ratio * dt)
+                    # (a multistep scheme's equal steps do: its controller's proposal stands)
+                    integ.dt_next = dt_try
                 break
             self.rejections += 1
             self.record(f"rejected step at t = {self.t:.6g} s: dt = {dt:.3g} s, error {err:.3g} "
