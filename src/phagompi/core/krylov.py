@@ -43,9 +43,9 @@ def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3):
     the residual is ``rtol`` times that of ``x0`` or after ``cycles`` restarts.
 
     ``comm``: the communicator whose ranks hold the parts of the vectors; ``xp``: their array
-    module.  The residual at a restart is recomputed from the solution (one product more), so
-    ``converged`` is the true residual's verdict there; within a cycle it is GMRES's own
-    (exact in exact arithmetic)."""
+    module.  Converged within a cycle, the verdict is GMRES's own residual (the true one in
+    exact arithmetic; no product spent to recompute it); at a restart the residual is
+    recomputed from the solution (one product)."""
     x = x0.copy()
     r = b - apply(x)
     products = 1
@@ -86,6 +86,8 @@ def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3):
         y = numpy.linalg.solve(numpy.triu(hess[:k, :k]), g[:k]) if k else numpy.zeros(0)
         for yi, v in zip(y, basis):
             x += yi * v
+        if abs(g[k]) <= target:          # converged within the cycle: GMRES's own residual
+            return Solve(x, products, True, abs(g[k]) / beta0)
         r = b - apply(x)
         products += 1
         beta = math.sqrt(inner_products(comm, xp, [r], r)[0])
