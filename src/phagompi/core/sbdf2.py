@@ -25,7 +25,8 @@ its cycles rejects the step (halved).
 ``h^2/2 u''`` to leading order, the same quantity as the ``adaptive`` scheme's (ETDRK2 against
 its embedded ETD Euler), in the same norm, against the same ``time.tol``, with the same
 controller (``0.9 (tol/err)^(1/2)`` within [0.2, 1.5], no growth right after a rejection, at
-most ``dt_max``).  So the two take the same steps where accuracy limits them; where the
+most ``dt_max``; the growth cap is taken from the step proposed, where the time loop cut the
+step to reach an output, and the step ratio stays below ``max_ratio``).  So the two take the same steps where accuracy limits them; where the
 explicit scheme's stability limits its step (the late phase of a run: docs/benchmarks.md) this
 one does not.  Its own truncation error is third order per step; the estimate is a bound of
 the first-order kind, as the default's is.  Variable-step BDF2 is zero-stable for step ratios
@@ -148,7 +149,8 @@ class SBDF2:
     def step(self, state, t, nonlinear, dt=None):
         """One trial step of ``dt`` (default ``dt_next``) from ``state`` at ``t``: a
         StepResult; sets ``dt_next`` from its error (see the module docstring)."""
-        h = self.dt_next if dt is None else float(dt)
+        proposed = self.dt_next          # what the controller proposed: dt may be cut from it
+        h = proposed if dt is None else float(dt)
         self.dt = h
         g, xp, ev = self.grid, self.xp, self.grid.backend.evaluate
         here = self._point(state, t, nonlinear)
@@ -188,11 +190,12 @@ class SBDF2:
 
         err = float(self.norm(g, differences(), state))
         ratio = err / self.tol
-        fac = FAC_MAX if ratio == 0 else min(FAC_MAX, max(0.2, 0.9 * ratio ** -0.5))
+        fac = math.inf if ratio == 0 else max(0.2, 0.9 * ratio ** -0.5)
         if ratio <= 1.0:
-            if self._just_rejected:
-                fac = min(fac, 1.0)
-            self._accept(here, h, min(self.dt_max, h * fac))
+            # the growth cap relative to the step proposed (a step cut to reach an event
+            # grows back to it at once), and the step ratio below max_ratio
+            grow = min(h * fac, FAC_MAX * max(h, proposed), self.max_ratio * h)
+            self._accept(here, h, min(self.dt_max, h if self._just_rejected else grow, grow))
             return StepResult(new, err, True)
         self._just_rejected = True
         self.dt_next = h * min(fac, 0.9)
