@@ -149,6 +149,25 @@ def test_outputs_cost_sbdf2_few_steps(tmp_path):
     assert straight > 20 and int(rows[-1]["step"]) <= 1.25 * straight, (rows[-1]["step"], straight)
 
 
+def test_a_particle_presented_later_keeps_the_error_at_the_tol(tmp_path):
+    # the right-hand side changes at the presentation: sbdf2 does not extrapolate across it
+    # (reset: an IMEX Euler step, unchecked, so no longer than time.dt); against adaptive at
+    # tol 1e-6 the overlap after it stays within 1e-3 of its size (measured 1.4e-4; a reset
+    # that kept the step it had made 2.6e-3; no reset at all 5.7e-5: this does not tell those)
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("one rank")
+    late = ["particles.0.appear_time=1.0", "time.t_end=2", "time.output_every=0.25"]
+    overlap = {}
+    for name, sets in (("ref", ["time.scheme=adaptive", "time.tol=1e-6"]),
+                       ("sbdf2", ["time.scheme=sbdf2", "time.tol=1e-4"])):
+        assert run_scene("demo", [x for x in SBDF2 if not x.startswith("time.scheme")]
+                         + late + sets, tmp_path / name) == 0
+        rows = list(csv.DictReader(open(tmp_path / name / "observables.csv")))
+        overlap[name] = np.array([float(r["overlap"]) for r in rows if float(r["t"]) > 1.0])
+    assert overlap["ref"].min() > 1.0                       # the bead is there, in contact
+    assert np.abs(overlap["sbdf2"] - overlap["ref"]).max() < 1e-3 * overlap["ref"].max(), overlap
+
+
 @pytest.mark.mpi
 def test_sbdf2_restarts_bit_for_bit_with_the_step_before(tmp_path_factory):
     base = shared_tmp(tmp_path_factory, "sbdf2-bitwise")

@@ -98,7 +98,7 @@ class SBDF2:
         self.tol, self.dt_max, self.dt_min = float(tol), float(dt_max), float(dt_min)
         self.norm = relative_rms if norm is None else norm
         self.krylov_rtol = float(krylov_rtol)
-        self.dt = self.dt_next = float(dt)
+        self.dt = self.dt_next = self.dt_first = float(dt)
         self.accepted = self.rejected = 0
         self.products = self.solves = self.failed_solves = 0
         self._just_rejected = False
@@ -111,8 +111,9 @@ class SBDF2:
     # ------------------------------------------------------------------ history
     def reset(self):
         """Forget the step before (the right-hand side changed: a body appeared): the next step
-        is IMEX Euler."""
+        is IMEX Euler, with no estimate, so no longer than the first step of a run (``dt``)."""
         self._old, self.h_old, self._here = None, None, None
+        self.dt_next = min(self.dt_next, self.dt_first)
 
     def history(self):
         """(the state of the step before, its time, the step from it) or None (first step)."""
