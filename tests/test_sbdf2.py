@@ -26,13 +26,15 @@ def test_gmres_matches_a_dense_solve_with_restarts():
     A = np.eye(n) + 0.4 * rng.standard_normal((n, n)) / np.sqrt(n)
     b = rng.standard_normal(n)
     exact = np.linalg.solve(A, b)
+    def apply(v, out):
+        return np.matmul(A, v, out=out)
+
     for restart in (60, 7):                  # one cycle; several restarts
-        sol = gmres(lambda v: A @ v, b, np.zeros(n), MPI.COMM_SELF, np, rtol=1e-10,
-                    restart=restart, cycles=40)
+        sol = gmres(apply, b, np.zeros(n), MPI.COMM_SELF, np, rtol=1e-10, restart=restart,
+                    cycles=40)
         assert sol.converged and sol.ratio <= 1e-10
         assert np.abs(sol.x - exact).max() < 1e-8 * np.abs(exact).max()
-    short = gmres(lambda v: A @ v, b, np.zeros(n), MPI.COMM_SELF, np, rtol=1e-10, restart=3,
-                  cycles=1)
+    short = gmres(apply, b, np.zeros(n), MPI.COMM_SELF, np, rtol=1e-10, restart=3, cycles=1)
     assert not short.converged and 0.0 < short.ratio < 1.0   # it says so, with the ratio
 
 

@@ -38,36 +38,47 @@ def inner_products(comm, xp, vectors, w):
     return local
 
 
-def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3):
+def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3, work=None):
     """Restarted GMRES(``restart``) for ``apply(x) = b`` from ``x0`` (not written): stops when
     the residual is ``rtol`` times that of ``x0`` or after ``cycles`` restarts.
 
-    ``comm``: the communicator whose ranks hold the parts of the vectors; ``xp``: their array
-    module.  Converged within a cycle, the verdict is GMRES's own residual (the true one in
-    exact arithmetic; no product spent to recompute it); at a restart the residual is
-    recomputed from the solution (one product)."""
-    x = x0.copy()
-    r = b - apply(x)
+    ``apply(v, out)`` writes the product into ``out`` (and returns it); ``comm``: the
+    communicator whose ranks hold the parts of the vectors; ``xp``: their array module;
+    ``work``: ``restart + 3`` arrays shaped like ``b``, kept by the caller from solve to solve
+    (made here where None): the basis, the solution (the returned ``x`` is one of them) and a
+    scratch array, so that a solve allocates nothing of the grid's size.  Converged within a
+    cycle, the verdict is GMRES's own residual (the true one in exact arithmetic; no product
+    spent to recompute it); at a restart the residual is recomputed from the solution (one
+    product)."""
+    work = work if work is not None else [xp.empty_like(b) for _ in range(restart + 3)]
+    basis, x, tmp = work[:restart + 1], work[restart + 1], work[restart + 2]
+    x[...] = x0
+
+    def residual():              # r = b - A x, into the first basis vector; its norm
+        r = apply(x, basis[0])
+        xp.subtract(b, r, out=r)
+        return math.sqrt(inner_products(comm, xp, [r], r)[0])
+
+    beta = residual()
     products = 1
-    beta = math.sqrt(inner_products(comm, xp, [r], r)[0])
     beta0, target = beta, rtol * beta
     if beta == 0.0:
         return Solve(x, products, True, 0.0)
     for _ in range(cycles):
-        basis = [r / beta]
+        basis[0] /= beta
         hess = numpy.zeros((restart + 1, restart))
         cs, sn = numpy.zeros(restart), numpy.zeros(restart)
         g = numpy.zeros(restart + 1)
         g[0] = beta
         k = 0
         for j in range(restart):
-            w = apply(basis[j])
+            w = apply(basis[j], basis[j + 1])
             products += 1
             h = numpy.zeros(j + 2)
             for _twice in range(2):                  # CGS2: project out the basis twice
-                dots = inner_products(comm, xp, basis, w)
+                dots = inner_products(comm, xp, basis[:j + 1], w)
                 for i, (v, d) in enumerate(zip(basis, dots)):
-                    w -= d * v
+                    w -= xp.multiply(v, d, out=tmp)
                     h[i] += d
             h[j + 1] = nrm = math.sqrt(inner_products(comm, xp, [w], w)[0])
             for i in range(j):                       # the rotations so far, on the new column
@@ -82,15 +93,14 @@ def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3):
                 break
             if nrm == 0.0:                           # an invariant subspace: exact solution
                 break
-            basis.append(w / nrm)
+            w /= nrm
         y = numpy.linalg.solve(numpy.triu(hess[:k, :k]), g[:k]) if k else numpy.zeros(0)
         for yi, v in zip(y, basis):
-            x += yi * v
+            x += xp.multiply(v, yi, out=tmp)
         if abs(g[k]) <= target:          # converged within the cycle: GMRES's own residual
             return Solve(x, products, True, abs(g[k]) / beta0)
-        r = b - apply(x)
+        beta = residual()
         products += 1
-        beta = math.sqrt(inner_products(comm, xp, [r], r)[0])
         if beta <= target:
             return Solve(x, products, True, beta / beta0)
     return Solve(x, products, False, beta / beta0)

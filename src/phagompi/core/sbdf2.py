@@ -86,9 +86,7 @@ class SBDF2:
     # per component: state, the state before, E, E before, the update and the estimate;
     # factors: none cached (1 + c D k^2 is made per step)
     arrays = (6, 1)
-    #: real arrays beyond the model's: the Krylov basis (restart + 1), the solution, the
-    #: residual and a product's two, J's coefficients now, before and extrapolated (3 x 3),
-    #: w now, before and extrapolated
+    #: the restart of GMRES (real arrays beyond the model's: :meth:`real_arrays`)
     RESTART = 20
 
     def __init__(self, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8, norm=None,
@@ -103,10 +101,11 @@ class SBDF2:
         self.products = self.solves = self.failed_solves = 0
         self._just_rejected = False
         self._old, self.h_old, self._here = None, None, None
+        self._work = None
 
     @classmethod
     def real_arrays(cls):
-        return cls.RESTART + 1 + 4 + 9 + 3
+        return cls.RESTART + 3 + 6 + 9 + 3      # the workspace (_held), coefficients now and before
 
     # ------------------------------------------------------------------ history
     def reset(self):
@@ -209,32 +208,54 @@ class SBDF2:
         self.dt_next = dt_next
         self.accepted += 1
 
+    def _held(self, n_coeffs):
+        """The physical arrays a solve works in, made once: the Krylov workspace (basis,
+        solution, scratch), the right-hand side and the guess, w* and J's coefficients
+        extrapolated; and the spectral u' of a product."""
+        if self._work is None or len(self._work["coeffs"]) != n_coeffs:
+            g = self.grid
+            self._work = {"krylov": [g.empty() for _ in range(self.RESTART + 3)],
+                          "rhs": g.empty(), "x0": g.empty(), "cw": g.empty(),
+                          "coeffs": [g.empty() for _ in range(n_coeffs)],
+                          "u_hat": g.empty_spectral()}
+        return self._work
+
+    EXTRAPOLATE = "a * x - b * y"
+    PRODUCT = {(False, False): "x", (True, False): "x - c * J", (False, True): "x + s * cw",
+               (True, True): "x - c * J + s * cw"}
+
     def _implicit(self, here, prev, om, c, new, P):
         """Solve for the component with J and the coupling (its source in ``new``, replaced
         by its new value): GMRES on x = P u' (physical).  Returns False where it failed."""
-        g, xp = self.grid, self.xp
+        g, xp, ev = self.grid, self.xp, self.grid.backend.evaluate
         i = here.index
-        a, b = 1.0 + om, om
-        coeffs = tuple(a * x - b * y for x, y in zip(here.coefficients, prev.coefficients))
-        rhs = g.backward(new[i], overwrite_input=True)
+        ab = {"a": 1.0 + om, "b": om}
+        held = self._held(len(here.coefficients))
+        coeffs = [ev(self.EXTRAPOLATE, dict(ab, x=x, y=y), out=o)
+                  for x, y, o in zip(here.coefficients, prev.coefficients, held["coeffs"])]
+        rhs = g.backward(new[i], held["rhs"], overwrite_input=True)
         cw = None
         if here.coupling is not None:
-            cw = (c * here.coupling.gain) * (a * here.w - b * prev.w)
+            cw = ev("k * (a * x - b * y)", dict(ab, k=c * here.coupling.gain, x=here.w, y=prev.w),
+                    out=held["cw"])
             rhs += here.target * cw
-        apply = here.apply
-        u_hat = g.empty_spectral()
+        apply, u_hat = here.apply, held["u_hat"]
+        text = self.PRODUCT[apply is not None, cw is not None]
 
-        def product(x):
+        def product(x, out):
             xp.divide(g.forward(x, u_hat), P, out=u_hat)
-            out = x.copy() if apply is None else x - c * apply(coeffs, u_hat)
+            v = {"x": x, "c": c}
             if cw is not None:
-                out += g.spectral_integrals(u_hat)[0] * cw
-            return out
+                v.update(s=g.spectral_integrals(u_hat)[0], cw=cw)
+            if apply is not None:
+                v["J"] = apply(coeffs, u_hat)
+            return ev(text, v, out=out)
 
-        guess = a * here.state[i] - b * prev.state[i]
-        guess *= P
-        x0 = g.backward(guess, overwrite_input=True)
-        sol = gmres(product, rhs, x0, g.comm, xp, rtol=self.krylov_rtol, restart=self.RESTART)
+        guess = ev("(a * u - b * uo) * P", dict(ab, u=here.state[i], uo=prev.state[i], P=P),
+                   out=g.recycled_spectral())
+        x0 = g.backward(guess, held["x0"], overwrite_input=True)
+        sol = gmres(product, rhs, x0, g.comm, xp, rtol=self.krylov_rtol, restart=self.RESTART,
+                    work=held["krylov"])
         self.products += sol.products
         self.solves += 1
         if not sol.converged or not g.all_finite(sol.x):
