@@ -1,7 +1,7 @@
 #!/bin/bash
 # Issue 24 item 3: whole runs of the Fig. 2 scene (r_c 14 cell, r_p 10 bead, alpha 4; 56x56x72 at
 # dx 0.8, 0 -> 400 s, as `phagompi run` runs them) with `sbdf2` against the default `adaptive`,
-# each error against `adaptive` at tol 1e-6 (docs/benchmarks.md, "sbdf2: the drift implicit").
+# each error against `adaptive` at tol 1e-6 (docs/benchmarks.md, "`sbdf2`, the integrator").
 #   benchmarks/sbdf2_whole.sh [OUT]        # the reference (~10 min quiet), then the cases, one at a time
 #   CASES="adaptive:1e-4 sbdf2:1e-4" benchmarks/sbdf2_whole.sh OUT    # which cases (scheme:tol)
 # One rank, one thread; wall times whole (/usr/bin/time), with the machine's load at each start.
