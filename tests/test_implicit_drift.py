@@ -7,30 +7,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
-from mpi4py import MPI
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 import stability_probe as sp  # noqa: E402 (tools/ is not installed)
 
 from phagompi.core.timesteppers import make_integrator  # noqa: E402
-from phagompi.setup.build import build  # noqa: E402
-from phagompi.setup.scene import load_scene  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def problem():
-    if MPI.COMM_WORLD.size > 1:
-        pytest.skip("one rank (the probe's)")
-    scene = load_scene("demo", ["grid.n=24", "grid.dx=1.3333333333333333",
-                                "numerics.reference=none"])
-    pr = build(scene)
-    m, g = pr.model, pr.grid
-    integ = make_integrator("etdrk2", g, m.linear_coefficients(), 0.05)
-    state = pr.state
-    for k in range(20):                    # 1 s: actin made at the bead, the drift on
-        state = integ.step(state, 0.05 * k, m.nonlinear).state
-    return pr, state
+from test_sbdf2 import demo  # noqa: E402,F401 (the demo at 24^3 after 1 s: the same state)
 
 
 def advance(pr, state, scheme, dt, t_span):
@@ -49,8 +31,8 @@ def advance(pr, state, scheme, dt, t_span):
     return state, imex.products
 
 
-def test_sbdf2_drift_is_second_order_and_imex_euler_first(problem):
-    pr, state = problem
+def test_sbdf2_drift_is_second_order_and_imex_euler_first(demo):
+    pr, state = demo
     g = pr.grid
     ref, _ = advance(pr, state, "etdrk2", 0.00125, 0.4)
     change = np.abs(g.backward(ref[0] - state[0])).max()
@@ -69,11 +51,11 @@ def test_sbdf2_drift_is_second_order_and_imex_euler_first(problem):
     assert errors["sbdf2", 0.025] < errors["imex", 0.025] / 5
 
 
-def test_variable_steps_stay_second_order(problem):
+def test_variable_steps_stay_second_order(demo):
     # steps alternating h and h/2 (omega 1/2 and 2, the variable-step coefficients), every
     # step halved: the error falls about 4x; told the wrong step before (every h step then
     # uses omega 1 instead of 2) it is far larger and falls at most first order
-    pr, state = problem
+    pr, state = demo
     g = pr.grid
     ref, _ = advance(pr, state, "etdrk2", 0.00125, 0.3)
 
