@@ -168,11 +168,12 @@ def test_cupy_is_refused_on_more_than_one_rank(monkeypatch):
 def _run(scene_overrides, scheme, steps, dt=0.02):
     scene = load_scene("sphere", SPHERE + scene_overrides + [f"time.scheme={scheme}"])
     pr = build(scene)
-    integ = make_integrator(scheme, pr.grid, pr.model.linear_coefficients(), dt)
+    integ = make_integrator(scheme, pr.grid, pr.model.linear_coefficients(), dt, tol=1.0)
+    pr.model.split_drift(getattr(integ, "implicit", False))       # sbdf2: the drift implicit
     obs = Observables(pr, {0: 1.0})
     rows, state = [], pr.state
     for k in range(steps):
-        state = integ.step(state, k * dt, pr.model.nonlinear).state
+        state = integ.step(state, k * dt, pr.model.nonlinear, dt).state
     pr.state = state
     rows.append(obs.compute(state, steps * dt))
     return pr, rows
@@ -180,7 +181,8 @@ def _run(scene_overrides, scheme, steps, dt=0.02):
 
 @pytest.mark.parametrize("scheme, dtype, tol", [("paper", "float64", 1e-12),
                                                 ("etdrk2", "float64", 1e-12),
-                                                ("paper", "float32", 1e-4)])
+                                                ("paper", "float32", 1e-4),
+                                                ("sbdf2", "float64", 1e-12)])
 def test_a_run_through_the_cupy_path_matches_numpy(monkeypatch, scheme, dtype, tol):
     fake = fakecupy.install(monkeypatch)
     ref, ref_rows = _run([f"numerics.dtype={dtype}"], scheme, 6)
@@ -196,16 +198,19 @@ def test_a_run_through_the_cupy_path_matches_numpy(monkeypatch, scheme, dtype, t
     assert ref_rows[-1]["P"] > 0 and abs(ref_rows[-1]["overlap"]) > 0   # the bead and actin act
 
 
-def test_fields_stay_on_the_device_while_stepping(monkeypatch):
+@pytest.mark.parametrize("scheme", ["paper", "sbdf2"])
+def test_fields_stay_on_the_device_while_stepping(monkeypatch, scheme):
     fakecupy.install(monkeypatch)
     scene = load_scene("sphere", SPHERE + ["numerics.backend=cupy"])
     pr = build(scene)
-    integ = make_integrator("paper", pr.grid, pr.model.linear_coefficients(), 0.02)
-    state = integ.step(pr.state, 0.0, pr.model.nonlinear).state
+    integ = make_integrator(scheme, pr.grid, pr.model.linear_coefficients(), 0.02, tol=1.0)
+    pr.model.split_drift(getattr(integ, "implicit", False))   # sbdf2: GMRES on the device
+    state = integ.step(pr.state, 0.0, pr.model.nonlinear, 0.02).state
     before = dict(fakecupy.TRANSFERS)
     for k in range(3):
-        state = integ.step(state, (k + 1) * 0.02, pr.model.nonlinear).state
+        state = integ.step(state, (k + 1) * 0.02, pr.model.nonlinear, 0.02).state
     assert fakecupy.TRANSFERS == before
+    assert getattr(integ, "products", 1) > 0
 
 
 def test_a_gpu_checkpoint_restarts_on_the_cpu_and_back(monkeypatch, tmp_path):
