@@ -18,7 +18,8 @@ applies it as the exact pointwise factor exp(-L Phi^2 dt/2) on rho before and af
 ``stab.rho=S`` / ``stab.p=S`` move a constant S from the right-hand side into the linear
 part of rho / of the three p (L - S, N + S u: a stabilised splitting of the same equation);
 ``stab.drho=s`` moves a diffusion s Lap rho the same way (L - s k^2, N + s k^2 rho_hat).
-SCHEME ``sbdf2-drift`` (``imex-drift``: first order) treats rho's drift and excluded volume
+SCHEME ``sbdf2-drift`` (the experiment behind ``time.scheme = "sbdf2"``, which is the code's own
+version: phagompi.core.sbdf2; ``imex-drift``: first order) treats rho's drift and excluded volume
 implicitly, -(alpha p + sum_b kappa_b grad Phi_b) . grad rho - rho lamPhi2 with p extrapolated,
 by GMRES preconditioned with the diffusion solve (:class:`ImplicitDrift`; the rest of the
 model explicit, the volume constraint implicit in the same solve: a rank-one term of the
