@@ -192,16 +192,21 @@ def test_sbdf2_restarts_bit_for_bit_with_the_step_before(tmp_path_factory):
 
 @pytest.mark.mpi(min_size=2)
 def test_sbdf2_on_two_ranks_agrees_with_one_to_round_off(tmp_path_factory):
+    # and a checkpoint (with its step before) written on N ranks resumed on one
     comm = MPI.COMM_WORLD
     base = shared_tmp(tmp_path_factory, "sbdf2-ranks")
     assert run_scene("demo", SBDF2 + ["time.t_end=2"], base / "two") == 0
+    assert run_scene("demo", SBDF2 + ["time.t_end=1"], base / "two_to_one") == 0
+    comm.Barrier()
     if comm.Get_rank() == 0:
         assert run_scene("demo", SBDF2 + ["time.t_end=2"], base / "one", comm=MPI.COMM_SELF) == 0
+        assert resume_run(base / "two_to_one", ["time.t_end=2"], comm=MPI.COMM_SELF) == 0
     comm.Barrier()
     one, h1 = final_state(base / "one")
-    two, h2 = final_state(base / "two")
-    assert h1["step"] == h2["step"]
-    for k in one:
-        assert np.abs(one[k] - two[k]).max() <= 1e-9 * np.abs(one[k]).max(), k
+    for case in ("two", "two_to_one"):
+        got, h = final_state(base / case)
+        assert h["step"] == h1["step"], case
+        for k in one:
+            assert np.abs(got[k] - one[k]).max() <= 1e-9 * np.abs(one[k]).max(), (case, k)
     rows = [list(csv.DictReader(open(base / c / "observables.csv"))) for c in ("one", "two")]
     assert [r["t"] for r in rows[0]] == [r["t"] for r in rows[1]]
