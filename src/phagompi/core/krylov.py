@@ -33,7 +33,7 @@ class Solve(NamedTuple):
 def inner_products(comm, xp, vectors, w):
     """[<v, w> for v in vectors], summed over every rank in one reduction."""
     local = [float(xp.vdot(v, w)) for v in vectors]
-    if getattr(comm, "Get_size", lambda: 1)() > 1:
+    if comm.Get_size() > 1:
         return comm.allreduce(local, op=sum_each)
     return local
 

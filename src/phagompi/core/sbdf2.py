@@ -105,7 +105,10 @@ class SBDF2:
 
     @classmethod
     def real_arrays(cls):
-        return cls.RESTART + 3 + 6 + 9 + 3      # the workspace (_held), coefficients now and before
+        """Real arrays beyond the model's: the workspace of :meth:`_held` (the Krylov basis,
+        solution and scratch, RESTART + 3; the right-hand side, guess and w*; J's coefficients
+        extrapolated, 3) and, in the two points kept, J's coefficients (2 x 3) and w (2)."""
+        return cls.RESTART + 3 + 3 + 3 + 6 + 2
 
     # ------------------------------------------------------------------ history
     def reset(self):
@@ -142,8 +145,8 @@ class SBDF2:
         return self._here
 
     # ------------------------------------------------------------------ one step
-    UPDATE = "(s * (a * u - q * uo) + c * (a * e - b * eo)) / P"
-    SOURCE = "s * (a * u - q * uo) + c * (a * e - b * eo)"
+    SOURCE = "s * (a * u - q * uo) + c * (a * e - b * eo)"    # the implicit component's
+    UPDATE = f"({SOURCE}) / P"                                   # a diagonal component's
     ESTIMATE = "f * (n - (a * u - b * uo))"
 
     def step(self, state, t, nonlinear, dt=None):
@@ -195,7 +198,9 @@ class SBDF2:
             # the growth cap relative to the step proposed (a step cut to reach an event
             # grows back to it at once), and the step ratio below max_ratio
             grow = min(h * fac, FAC_MAX * max(h, proposed), self.max_ratio * h)
-            self._accept(here, h, min(self.dt_max, h if self._just_rejected else grow, grow))
+            if self._just_rejected:
+                grow = min(grow, h)
+            self._accept(here, h, min(self.dt_max, grow))
             return StepResult(new, err, True)
         self._just_rejected = True
         self.dt_next = h * min(fac, 0.9)

@@ -82,10 +82,11 @@ def array_counts(scene):
     operators' scratch and the grid's wavenumbers and masks (FFT buffers are added by
     :func:`estimate_memory`)."""
     params, bodies, actin, own_psi = model_of(scene)
+    cls = SCHEMES[scene["time"]["scheme"]]
     real = held_arrays(params, bodies, actin, own_psi) + OBSERVABLE_ARRAYS
-    if getattr(SCHEMES[scene["time"]["scheme"]], "implicit", False):     # sbdf2: its Krylov
-        real += SCHEMES[scene["time"]["scheme"]].real_arrays() + DRIFT_ARRAYS  # basis, J's
-    stages, factors = SCHEMES[scene["time"]["scheme"]].arrays
+    if getattr(cls, "implicit", False):     # sbdf2: its solve's arrays, the model's drift's
+        real += cls.real_arrays() + DRIFT_ARRAYS
+    stages, factors = cls.arrays
     if scene["numerics"]["reference"] == "auto" and scene["particles"]:
         ref = SCHEMES["etdrk2"].arrays                       # the reference runs ETDRK2
         stages, factors = max(stages, ref[0]), max(factors, ref[1])
@@ -96,7 +97,6 @@ def array_counts(scene):
         spectral += 4         # Operators.values_and_gradient's copy and products, held
     # + the index (intp) of a tabulating scheme's k^2 table, and the adaptive error's two
     # arrays of squares (Grid.spectral_sum_squares)
-    cls = SCHEMES[scene["time"]["scheme"]]
     real_spectral = (factors * (2 if actin else 1) + 2 + (scene["numerics"]["dealias"] == "2/3")
                      + cls.tabulate + 2 * cls.adaptive)
     return real, spectral, real_spectral
