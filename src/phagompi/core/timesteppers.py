@@ -13,6 +13,8 @@ spectral arrays; it knows neither the geometry nor the biology.
   ``time.tol``.
 * ``sbdf2`` -- variable-step SBDF2 with the model's drift implicit, the same control
   (:mod:`phagompi.core.sbdf2`).
+* ``hybrid`` -- ``adaptive`` until its step sits at its stability limit, then ``sbdf2``
+  (:mod:`phagompi.core.hybrid`).
 
 **A stiff global coupling, treated linearly implicitly.**  ``N`` returns its arrays (a list) or
 an :class:`Rhs`: the arrays and a :class:`Coupling`, a part ``-g w(u) e(u)`` of one
@@ -55,6 +57,7 @@ from __future__ import annotations
 import math
 import re
 
+from phagompi.core.hybrid import Hybrid
 from phagompi.core.sbdf2 import SBDF2
 # the types every scheme shares, re-exported
 from phagompi.core.stepping import (FAC_MAX, Coupling, Rhs, StepResult, as_rhs,  # noqa: F401
@@ -372,18 +375,32 @@ class AdaptiveETDRK2(ETDRK2):
         return StepResult(state, err, False)
 
 
-SCHEMES = {"paper": PaperScheme, "etdrk2": ETDRK2, "adaptive": AdaptiveETDRK2, "sbdf2": SBDF2}
+# hybrid holds both: per component the larger of their arrays, and sbdf2's solve
+Hybrid.arrays = tuple(max(a, b) for a, b in zip(AdaptiveETDRK2.arrays, SBDF2.arrays))
+Hybrid.real_arrays = SBDF2.real_arrays
+
+SCHEMES = {"paper": PaperScheme, "etdrk2": ETDRK2, "adaptive": AdaptiveETDRK2, "sbdf2": SBDF2,
+           "hybrid": Hybrid}
 
 
 def make_integrator(name, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8, norm=None,
-                    krylov_rtol=1e-2):
+                    krylov_rtol=1e-2, split=None):
     """The integrator ``name`` of :data:`SCHEMES`; ``tol``, ``dt_max``, ``dt_min`` and the
     error ``norm`` (default :func:`relative_rms`) are the adaptive ones' (``krylov_rtol``:
-    sbdf2's)."""
+    sbdf2's; ``split``: hybrid's, the callable that makes the right-hand side leave out its
+    implicit part or keep it, e.g. the model's ``split_drift``)."""
     try:
         cls = SCHEMES[name]
     except KeyError:
         raise ValueError(f"time.scheme = {name!r}: allowed values are {', '.join(SCHEMES)}") from None
+    if cls is Hybrid:
+        if split is None:
+            raise ValueError("time.scheme = 'hybrid': make_integrator needs split= (the "
+                             "right-hand side's implicit part on request)")
+        kw = dict(tol=tol, dt_max=dt_max, dt_min=dt_min, norm=norm)
+        return Hybrid(make_integrator("adaptive", grid, linear, dt, **kw),
+                      make_integrator("sbdf2", grid, linear, dt, krylov_rtol=krylov_rtol, **kw),
+                      split)
     if getattr(cls, "implicit", False):
         return cls(grid, linear, dt, tol=tol, dt_max=dt_max, dt_min=dt_min, norm=norm,
                    krylov_rtol=krylov_rtol)

@@ -212,7 +212,8 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
             model = problem.model
             t = scene["time"]
             integ = make_integrator(scheme, grid, model.linear_coefficients(), 1e-3, tol=t["tol"],
-                                    dt_max=t["dt_max"], dt_min=t["dt_min"], norm=model.error_norm)
+                                    dt_max=t["dt_max"], dt_min=t["dt_min"], norm=model.error_norm,
+                                    split=model.split_drift)
             model.split_drift(getattr(integ, "implicit", False))     # sbdf2's implicit drift
             nb, nf, problem.state = count_transforms(
                 grid, lambda: integ.step(problem.state, 0.0, model.nonlinear, dt=1e-3).state)

@@ -55,6 +55,7 @@ class Checkpointer:
                  "snapshots": self.snapshots.index if self.snapshots is not None else 0}
         if sim.adaptive:
             extra["dt_next"] = sim.integrator.dt_next      # the step-size controller's state
+        extra.update(getattr(sim.integrator, "checkpoint_attrs", dict)())   # hybrid's phase
         history = getattr(sim.integrator, "history", lambda: None)()   # a two-step scheme's
         if history is not None:
             extra["history_t"], extra["history_h"] = history[1], history[2]

@@ -114,11 +114,13 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
 def integrator_for(problem):
     """The scene's time integrator (time.scheme, dt, tol) for the problem's linear part, with
     the model's error norm for the adaptive ones; for ``sbdf2`` the model hands it rho's drift
-    as an implicit part (:meth:`~phagompi.physics.model.PhagocytosisModel.split_drift`)."""
+    as an implicit part (:meth:`~phagompi.physics.model.PhagocytosisModel.split_drift`), for
+    ``hybrid`` from when it switches to sbdf2."""
     t = problem.scene["time"]
     integ = make_integrator(t["scheme"], problem.grid, problem.model.linear_coefficients(),
                             t["dt"], tol=t["tol"], dt_max=t["dt_max"], dt_min=t["dt_min"],
-                            norm=problem.model.error_norm, krylov_rtol=t["krylov_rtol"])
+                            norm=problem.model.error_norm, krylov_rtol=t["krylov_rtol"],
+                            split=problem.model.split_drift)
     problem.model.split_drift(getattr(integ, "implicit", False))
     return integ
 
@@ -158,6 +160,8 @@ def make_simulation(problem, rundir, full, log, header=None, signals=None, error
     start = {}
     if header is not None:
         start = dict(t0=float(header["t"]), step0=int(header["step"]))
+        if hasattr(integ, "take_attrs"):     # hybrid: its phase, before its dt and history
+            integ.take_attrs(header)
         if "dt_next" in header and integ.adaptive:
             integ.dt_next = float(header["dt_next"])
         if history is not None:          # a two-step scheme's step before (sbdf2)
@@ -227,7 +231,9 @@ def execute(problem, rundir, full, log, header=None, errors=None, history=None):
 
 
 def _krylov(integ):
-    """``, 1234 Krylov products (0 failed solves)`` for an implicit scheme, else nothing."""
-    if not getattr(integ, "implicit", False):
+    """``, 1234 Krylov products (0 failed solves)`` for a scheme with a solve (and hybrid's
+    phases), else nothing."""
+    if not hasattr(integ, "products"):
         return ""
-    return f", {integ.products} Krylov products ({integ.failed_solves} failed solves)"
+    phases = f" ({integ.describe()})" if hasattr(integ, "describe") else ""
+    return f", {integ.products} Krylov products ({integ.failed_solves} failed solves){phases}"

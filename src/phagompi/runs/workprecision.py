@@ -106,7 +106,8 @@ def run_case(scene, scheme, dt=None, tol=None, full=None, comm=None):
     problem = build(scene, comm=comm)
     dt0 = dt if dt is not None else 0.01
     integ = make_integrator(scheme, problem.grid, problem.model.linear_coefficients(), dt0,
-                            tol=tol if tol is not None else 1e-4, dt_max=1.0)
+                            tol=tol if tol is not None else 1e-4, dt_max=1.0,
+                            split=problem.model.split_drift)
     problem.model.split_drift(getattr(integ, "implicit", False))     # sbdf2's implicit drift
     obs = Observables(problem, full or {})
     sim = standard_simulation(problem, integ, scene["time"]["t_end"], scene["time"]["output_every"],

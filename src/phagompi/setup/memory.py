@@ -84,7 +84,7 @@ def array_counts(scene):
     params, bodies, actin, own_psi = model_of(scene)
     cls = SCHEMES[scene["time"]["scheme"]]
     real = held_arrays(params, bodies, actin, own_psi) + OBSERVABLE_ARRAYS
-    if getattr(cls, "implicit", False):     # sbdf2: its solve's arrays, the model's drift's
+    if hasattr(cls, "real_arrays"):     # sbdf2, hybrid: the solve's arrays, the model's drift's
         real += cls.real_arrays() + DRIFT_ARRAYS
     stages, factors = cls.arrays
     if scene["numerics"]["reference"] == "auto" and scene["particles"]:
