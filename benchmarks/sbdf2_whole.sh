@@ -1,9 +1,11 @@
 #!/bin/bash
 # Issue 24 item 3: whole runs of the Fig. 2 scene (r_c 14 cell, r_p 10 bead, alpha 4; 56x56x72 at
-# dx 0.8, 0 -> 400 s, as `phagompi run` runs them) with `sbdf2` against the default `adaptive`,
-# each error against `adaptive` at tol 1e-6 (docs/benchmarks.md, "`sbdf2`, the integrator").
+# dx 0.8, 0 -> 400 s, as `phagompi run` runs them) with `sbdf2` or `hybrid` against the default
+# `adaptive`, each error against `adaptive` at tol 1e-6 (docs/benchmarks.md, "`sbdf2`, the
+# integrator" and "`hybrid`").
 #   benchmarks/sbdf2_whole.sh [OUT]        # the reference (~10 min quiet), then the cases, one at a time
-#   CASES="adaptive:1e-4 sbdf2:1e-4" benchmarks/sbdf2_whole.sh OUT    # which cases (scheme:tol)
+#   CASES="adaptive:1e-4 hybrid:1e-4" benchmarks/sbdf2_whole.sh OUT   # which cases (scheme:tol)
+#   ROUNDS=2 CASES=... benchmarks/sbdf2_whole.sh OUT   # the cases in turn, twice (OUT/rN-scheme-tol)
 # One rank, one thread; wall times whole (/usr/bin/time), with the machine's load at each start.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,7 +15,7 @@ mkdir -p "$OUT"
 SCENE=(sphere --set grid.n=[56,56,72] --set grid.dx=0.8 --set cell.center=[22.4,22.4,18.4]
        --set time.t_end=400 --set numerics.reference=none --set time.progress_every=100)
 run() {   # scheme tol [more --set ...]
-    local s=$1 tol=$2 dir=$OUT/$1-$2
+    local s=$1 tol=$2 dir=$OUT/${PREFIX:-}$1-$2
     shift 2
     [ -f "$dir/observables.csv" ] && grep -q done "$dir/run.status" 2>/dev/null && return 0
     rm -rf "$dir"
@@ -22,7 +24,10 @@ run() {   # scheme tol [more --set ...]
         --set time.scheme="$s" --set time.tol="$tol" "$@" --out "$dir" 2>&1 | grep -E "done:|wall" || true
 }
 run adaptive 1e-6
-for c in ${CASES:-adaptive:1e-4 sbdf2:1e-4}; do run "${c%%:*}" "${c##*:}"; done
+for r in $(seq "${ROUNDS:-1}"); do
+    [ "${ROUNDS:-1}" -gt 1 ] && PREFIX=r$r-
+    for c in ${CASES:-adaptive:1e-4 sbdf2:1e-4}; do run "${c%%:*}" "${c##*:}"; done
+done
 .venv/bin/python - "$OUT" <<'PYEOF'
 import csv, sys
 from pathlib import Path

@@ -213,6 +213,25 @@ def test_fields_stay_on_the_device_while_stepping(monkeypatch, scheme):
     assert getattr(integ, "products", 1) > 0
 
 
+def test_hybrid_switches_on_the_device(monkeypatch):
+    # the switch (the drift split, sbdf2's step before made again) and the steps after it move
+    # no array off the device
+    from phagompi.core.hybrid import Hybrid
+    fakecupy.install(monkeypatch)
+    pr = build(load_scene("sphere", SPHERE + ["numerics.backend=cupy"]))
+    g, lin, m = pr.grid, pr.model.linear_coefficients(), pr.model
+    h = Hybrid(make_integrator("adaptive", g, lin, 0.02, tol=1.0),
+               make_integrator("sbdf2", g, lin, 0.02, tol=1.0), m.split_drift)
+    state = h.step(pr.state, 0.0, m.nonlinear, 0.02).state
+    assert h.phase == "explicit"
+    before = dict(fakecupy.TRANSFERS)
+    h.rejections = 0                     # switch after the next accepted step
+    for k in range(3):
+        state = h.step(state, (k + 1) * 0.02, m.nonlinear, 0.02).state
+    assert h.phase == "implicit" and h.second.accepted == 2 and h.products > 0
+    assert fakecupy.TRANSFERS == before
+
+
 def test_a_gpu_checkpoint_restarts_on_the_cpu_and_back(monkeypatch, tmp_path):
     from phagompi.io.checkpoint import load_arrays, write_checkpoint
     from phagompi.simulation.loop import Simulation

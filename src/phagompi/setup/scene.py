@@ -45,7 +45,7 @@ SECTIONS = {
         "tol": ("num", 1e-4, 1e-12, 1.0, "adaptive: error per step (RMS, relative to rho)"),
         "dt_max": ("num", 1.0, 1e-7, 1e3, "adaptive: largest step, s"),
         "dt_min": ("num", 1e-8, 1e-12, 1.0, "adaptive: smallest step before giving up, s"),
-        "krylov_rtol": ("num", 1e-2, 1e-10, 0.5, "sbdf2: residual reduction of each step's solve"),
+        "krylov_rtol": ("num", 1e-2, 1e-10, 0.5, "sbdf2, hybrid: residual reduction of each step's solve"),
         "output_every": ("num", 1.0, 1e-6, 1e7, "observables interval, s"),
         "progress_every": ("num", 5.0, 1e-6, 1e7, "progress line interval, s of simulated time"),
     },
