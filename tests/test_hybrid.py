@@ -94,6 +94,16 @@ def test_it_switches_after_three_rejections_within_its_window_and_back_for_good(
         again.take_attrs(dict(h.checkpoint_attrs(), hybrid_phase="both"))
 
 
+def test_a_second_scheme_at_its_own_limit_hands_back_for_good():
+    # the switch did not lift the limit (the explicit volume constraint: sbdf2 keeps it
+    # explicit): three rejections of the second's trials within its window hand the run back
+    splits = []
+    h = Hybrid(Fake(reject=(2, 3, 4)), Fake(reject=(10, 40, 60)), splits.append)
+    _, log = drive(h, 70)
+    assert log.index("implicit") == 4 and log.index("explicit", 5) == 4 + 60
+    assert h.final and splits == [False, True, False] and set(log[65:]) == {"explicit"}
+
+
 def test_spread_rejections_do_not_switch():
     h = Hybrid(Fake(reject=(10, 120, 230, 340)), Fake(), lambda on: None)
     _, log = drive(h, 400)

@@ -15,9 +15,10 @@ its controller shows the limit, then with the second:
   is asked for its implicit part (``split(True)``), and the second scheme starts from the two
   states of that step (its :meth:`restore` of the state before: second order at once, no
   Euler start), with the first's proposed step (at most ``max_ratio`` times the last).
-* **Back.**  A solve of the second that does not converge (it rejects the step, halved) hands
-  the run back to the first for good (``split(False)``): the explicit scheme's step is short
-  there, but it has no solve to fail.
+* **Back.**  A solve of the second that does not converge (it rejects the step, halved), or
+  the same count of rejections of the second's trials (the switch did not lift the limit: with
+  the explicit volume constraint, whose stiffness the second keeps explicit, it does not),
+  hands the run back to the first for good (``split(False)``).
 * Both keep their own controller state; ``dt_next``, ``accepted``, ``rejected`` and the rest
   are the active scheme's (counts: both added).  :meth:`checkpoint_attrs` and
   :meth:`take_attrs` carry the phase and the trials counted, so a restart switches where the
@@ -51,8 +52,8 @@ class Hybrid:
         self.first, self.second, self.split = first, second, split
         self.rejections, self.window = int(rejections), int(window)
         self.phase = "explicit"
-        self.trials = 0           # the first's trials so far
-        self.recent = []          # the trials (numbers) of its last rejections in the window
+        self.trials = 0           # the active scheme's trials since it took over
+        self.recent = []          # the trials (numbers) of its rejections in the window
         self.final = False        # handed back after a failed solve: no switch again
         self.switches = []        # (t, phase) of each switch
         self.grid, self.linear = first.grid, first.linear
@@ -113,20 +114,25 @@ class Hybrid:
         if self.phase == "implicit":
             failed = self.second.failed_solves
             res = self.second.step(state, t, nonlinear, dt)
-            if self.second.failed_solves > failed:
+            if self.second.failed_solves > failed or self._at_limit(res):
                 self._to_explicit(t)
             return res
         res = self.first.step(state, t, nonlinear, dt)
+        if self._at_limit(res) and res.accepted and not self.final:
+            self._to_implicit(state, t, self.first.dt, nonlinear)
+        return res
+
+    def _at_limit(self, res):
+        """Count the active scheme's trial: True once ``rejections`` of its last ``window``
+        trials were rejected (its step at a stability limit)."""
         self.trials += 1
         if not res.accepted:
             self.recent.append(self.trials)
         self.recent = [n for n in self.recent if n > self.trials - self.window]
-        if res.accepted and not self.final and len(self.recent) >= self.rejections:
-            self._to_implicit(state, t, self.first.dt, nonlinear)
-        return res
+        return len(self.recent) >= self.rejections
 
     def _to_implicit(self, state_old, t_old, h, nonlinear):
-        self.phase = "implicit"
+        self.phase, self.trials, self.recent = "implicit", 0, []
         self.split(True)
         self.second.restore(state_old, t_old, h, nonlinear)
         self.second.dt_next = min(self.first.dt_next, self.second.max_ratio * h)
@@ -136,7 +142,7 @@ class Hybrid:
         self.phase, self.final = "explicit", True
         self.split(False)
         self.first.dt_next = self.second.dt_next
-        self.recent = []
+        self.trials, self.recent = 0, []
         self.switches.append((t, self.phase))
 
     def reset(self):
