@@ -226,8 +226,10 @@ def test_hybrid_switches_on_the_device(monkeypatch):
     assert h.phase == "explicit"
     before = dict(fakecupy.TRANSFERS)
     h.rejections = 0                     # switch after the next accepted step
-    for k in range(3):
-        state = h.step(state, (k + 1) * 0.02, m.nonlinear, 0.02).state
+    state = h.step(state, 0.02, m.nonlinear, 0.02).state
+    h.rejections = 3
+    for k in range(2):
+        state = h.step(state, (k + 2) * 0.02, m.nonlinear, 0.02).state
     assert h.phase == "implicit" and h.second.accepted == 2 and h.products > 0
     assert fakecupy.TRANSFERS == before
 

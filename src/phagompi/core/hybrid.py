@@ -19,14 +19,20 @@ its controller shows the limit, then with the second:
   the same count of rejections of the second's trials (the switch did not lift the limit: with
   the explicit volume constraint, whose stiffness the second keeps explicit, it does not),
   hands the run back to the first for good (``split(False)``).
+* **The second's tol** is the first's times ``SECOND_TOL`` (1/5): at the same estimate (both
+  h^2/2 u'') SBDF2's error is the larger, ETDRK2's linear part being exact; measured on the
+  Fig. 2 run's first 25 s, ``sbdf2`` at tol 1e-4 makes 2.6x the default's error in A and 9x in
+  P, at 2e-5 0.5x and 1.8x; with it the hybrid's largest errors are the default's on the
+  scenes tried (docs/benchmarks.md, "`hybrid`").
 * Both keep their own controller state; ``dt_next``, ``accepted``, ``rejected`` and the rest
   are the active scheme's (counts: both added).  :meth:`checkpoint_attrs` and
   :meth:`take_attrs` carry the phase and the trials counted, so a restart switches where the
   uninterrupted run does (bit for bit).
 
 The class knows neither geometry nor biology: it is given the two integrators (built on the
-same grid, linear part and tol) and ``split``, a callable that makes the right-hand side leave
-out its implicit part (True) or keep it (False).
+same grid and linear part, the second's tol ``SECOND_TOL`` times the first's) and ``split``,
+a callable that makes the right-hand side leave out its implicit part (True) or keep it
+(False).
 """
 
 from __future__ import annotations
@@ -47,6 +53,7 @@ class Hybrid:
     # ``arrays`` and ``real_arrays`` (what the memory estimate counts) are the two schemes'
     # larger: set where both are known (:mod:`phagompi.core.timesteppers`)
     PHASES = ("explicit", "implicit")
+    SECOND_TOL = 0.2          # the second's tol / the first's (module docstring)
 
     def __init__(self, first, second, split, rejections=REJECTIONS, window=WINDOW):
         self.first, self.second, self.split = first, second, split

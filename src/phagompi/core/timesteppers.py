@@ -397,9 +397,10 @@ def make_integrator(name, grid, linear, dt, tol=1e-4, dt_max=1.0, dt_min=1e-8, n
         if split is None:
             raise ValueError("time.scheme = 'hybrid': make_integrator needs split= (the "
                              "right-hand side's implicit part on request)")
-        kw = dict(tol=tol, dt_max=dt_max, dt_min=dt_min, norm=norm)
-        return Hybrid(make_integrator("adaptive", grid, linear, dt, **kw),
-                      make_integrator("sbdf2", grid, linear, dt, krylov_rtol=krylov_rtol, **kw),
+        kw = dict(dt_max=dt_max, dt_min=dt_min, norm=norm)
+        return Hybrid(make_integrator("adaptive", grid, linear, dt, tol=tol, **kw),
+                      make_integrator("sbdf2", grid, linear, dt, krylov_rtol=krylov_rtol,
+                                      tol=tol * Hybrid.SECOND_TOL, **kw),
                       split)
     if getattr(cls, "implicit", False):
         return cls(grid, linear, dt, tol=tol, dt_max=dt_max, dt_min=dt_min, norm=norm,
