@@ -61,7 +61,7 @@ class Hybrid:
         self.phase = "explicit"
         self.trials = 0           # the active scheme's trials since it took over
         self.recent = []          # the trials (numbers) of its rejections in the window
-        self.final = False        # handed back after a failed solve: no switch again
+        self.final = False        # handed back (a failed solve, or the second at its limit): for good
         self.switches = []        # (t, phase) of each switch
         self.grid, self.linear = first.grid, first.linear
         self.tol, self.dt_max, self.dt_min = first.tol, first.dt_max, first.dt_min
