@@ -139,9 +139,8 @@ class Hybrid:
         return len(self.recent) >= self.rejections
 
     def _to_implicit(self, state_old, t_old, h, nonlinear):
-        self.phase, self.trials, self.recent = "implicit", 0, []
-        self.split(True)
-        self.second.restore(state_old, t_old, h, nonlinear)
+        self.trials, self.recent = 0, []
+        self.restore(state_old, t_old, h, nonlinear)
         self.second.dt_next = min(self.first.dt_next, self.second.max_ratio * h)
         self.switches.append((t_old + h, self.phase))
 
