@@ -20,7 +20,8 @@ its controller shows the limit, then with the second:
   the explicit volume constraint, whose stiffness the second keeps explicit, it does not),
   hands the run back to the first for good (``split(False)``).
 * **The second's tol** is the first's times ``SECOND_TOL`` (1/5): at the same estimate (both
-  h^2/2 u'') SBDF2's error is the larger, ETDRK2's linear part being exact; measured on the
+  h^2/2 u'') SBDF2's error is the larger (that ETDRK2's exact linear part is why is a reading,
+  not tested); measured on the
   Fig. 2 run's first 25 s, ``sbdf2`` at tol 1e-4 makes 2.6x the default's error in A and 9x in
   P, at 2e-5 0.5x and 1.8x; with it the hybrid's largest errors are the default's on the
   scenes tried (docs/benchmarks.md, "`hybrid`").
