@@ -22,6 +22,14 @@ def test_quick_study_orders_tolerance_and_outputs(tmp_path):
     assert 0.5 < by[("paper-expl", 0.04)]["err_A"] / (0.8 * by[("paper", 0.05)]["err_A"]) < 2.0
     # adaptive lands within 2x of its tolerance
     assert by[("adaptive", 1e-3)]["err_A"] <= 2e-3
+    # sbdf2: one right-hand side a step, its solves counted, within its tolerance here; hybrid
+    # is adaptive until its switch (none in 1.6 s): the same steps and errors, where sbdf2's
+    # differ (so the comparison can see a difference)
+    sb, hy, ad = by[("sbdf2", 1e-3)], by[("hybrid", 1e-3)], by[("adaptive", 1e-3)]
+    assert sb["rhs"] == sb["steps"] and sb["products"] > sb["steps"] and sb["err_A"] <= 1e-3
+    assert (hy["steps"], hy["rhs"], hy["err_A"], hy["err_P"], hy["products"]) == (
+        ad["steps"], ad["rhs"], ad["err_A"], ad["err_P"], 0)
+    assert (sb["steps"], sb["err_A"]) != (ad["steps"], ad["err_A"])
     # float32 is compared with float64 at the same scheme and dt
     assert 0 < by[("etdrk2-f32", 0.05)]["f32_minus_f64_A"] < 1e-2
     assert res["targets"]["3"][0]["cost_ratio"] > 0
@@ -31,3 +39,4 @@ def test_quick_study_orders_tolerance_and_outputs(tmp_path):
     assert json.loads((tmp_path / "partial.json").read_text())["quick"] is True
     assert (tmp_path / "wp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "target 3" in wp.table(res)
+    assert "krylov" in wp.table(res).splitlines()[0]

@@ -5,8 +5,9 @@ t = 30 s at dx 0.8 (40^3), and an r_c 14 / r_p 10 engulfment (the ``sphere`` sce
 56x56x72 box at dx 0.8, cell centre [22.4, 22.4, 18.4]) to t = 100 s.  For each: a reference
 (ETDRK2 at a small dt, its own error estimated by Richardson against twice that dt, which is
 also a case of the ladder), then every case, all run one after the other in this process:
-``paper``, ``etdrk2`` (dt ladders), ``adaptive`` (tolerance ladder), all with the linearly
-implicit volume constraint, ``paper`` with ``numerics.constraint = "explicit"`` (the old
+``paper``, ``etdrk2`` (dt ladders), ``adaptive``, ``sbdf2`` and ``hybrid`` (tolerance
+ladders; :data:`TOLERANCE_SCHEMES`), all with the linearly implicit volume constraint,
+``paper`` with ``numerics.constraint = "explicit"`` (the old
 scheme) at its stable dt, and one ``float32`` run.  Every dt divides OUTPUT_EVERY, so every run
 has the reference's output times.
 
@@ -53,11 +54,17 @@ def _demo_grid(n):
     return DEMO + [f"grid.n={n}", f"grid.dx={32.0 / n:.10g}"]
 
 
+#: schemes whose case value is a tolerance (``time.tol``), not a step
+TOLERANCE_SCHEMES = ("adaptive", "sbdf2", "hybrid")
+
+
 # One case: (scheme, dt or tol, constraint, dtype).
-def _cases(paper, etdrk2, adaptive, explicit=(), float32=()):
+def _cases(paper, etdrk2, adaptive, explicit=(), float32=(), sbdf2=(), hybrid=()):
     return ([("paper", v, "implicit", "float64") for v in paper]
             + [("etdrk2", v, "implicit", "float64") for v in etdrk2]
             + [("adaptive", v, "implicit", "float64") for v in adaptive]
+            + [("sbdf2", v, "implicit", "float64") for v in sbdf2]
+            + [("hybrid", v, "implicit", "float64") for v in hybrid]
             + [("paper", v, "explicit", "float64") for v in explicit]
             + [("etdrk2", v, "implicit", "float32") for v in float32])
 
@@ -68,14 +75,16 @@ FULL = {
             scene="demo", over=_demo_grid(40), t_end=30.0, output_every=0.2, ref_dt=0.0125,
             cases=_cases(paper=[0.2, 0.1, 0.05, 0.025, 0.0125],
                          etdrk2=[0.2, 0.1, 0.05, 0.025], adaptive=[1e-2, 1e-3, 1e-4, 1e-5],
-                         explicit=[0.04, 0.02], float32=[0.05])),
+                         explicit=[0.04, 0.02], float32=[0.05], sbdf2=[1e-3, 1e-4, 1e-5],
+                         hybrid=[1e-3, 1e-4, 1e-5])),
         "sphere dx 0.8": dict(
             scene="sphere", over=SPHERE, t_end=100.0, output_every=0.4, ref_dt=0.05,
             # A_full of this box: its reference run blows up at dt 0.1 and 0.05 (t = 5 s) and
             # gives 865.256 at dt 0.025 (measured); checking that at dt 0.0125 costs more than
             # the study, so the value is given (a normalisation, common to every case)
             A_full=865.256,
-            cases=_cases(paper=[0.1], etdrk2=[0.1], adaptive=[1e-4], explicit=[0.04])),
+            cases=_cases(paper=[0.1], etdrk2=[0.1], adaptive=[1e-4], explicit=[0.04],
+                         sbdf2=[1e-4], hybrid=[1e-4])),
     },
     # the demo at three dx, the whole run, adaptive at tol 1e-4 (time error ~5e-5, far below
     # the space error; ETDRK2 at dt 0.1 blows up at dx 0.57 and 0.4, measured)
@@ -90,7 +99,7 @@ QUICK = {
         "demo dx 0.8": dict(
             scene="demo", over=_demo_grid(40), t_end=1.6, output_every=0.2, ref_dt=0.0125,
             cases=_cases(paper=[0.1, 0.05], etdrk2=[0.1, 0.05], adaptive=[1e-3],
-                         explicit=[0.04], float32=[0.05])),
+                         explicit=[0.04], float32=[0.05], sbdf2=[1e-3], hybrid=[1e-3])),
     },
 }
 
@@ -124,7 +133,8 @@ def run_case(scene, scheme, dt=None, tol=None, full=None, comm=None):
     if status == "ok" and not all(math.isfinite(r["A"]) for r in rows):
         status = "non-finite A"
     return dict(scheme=scheme, dt=dt, tol=tol, wall=wall, steps=sim.step,
-                rhs=sim.rhs_evaluations, rejected=sim.rejections, status=status,
+                rhs=sim.rhs_evaluations, rejected=sim.rejections,
+                products=getattr(integ, "products", 0), status=status,
                 t=[r["t"] for r in rows], A=[r["A"] for r in rows], P=[r["P"] for r in rows])
 
 
@@ -152,7 +162,7 @@ def _strip(c):
 
 
 def _value(c):
-    return c["tol"] if c["scheme"] == "adaptive" else c["dt"]
+    return c["tol"] if c["scheme"] in TOLERANCE_SCHEMES else c["dt"]
 
 
 def _label(c):
@@ -165,7 +175,8 @@ def _label(c):
 
 
 def _orders(cases):
-    for key in {(c["scheme"], c["constraint"], c["dtype"]) for c in cases if c["scheme"] != "adaptive"}:
+    for key in {(c["scheme"], c["constraint"], c["dtype"]) for c in cases
+                if c["scheme"] not in TOLERANCE_SCHEMES}:
         fixed = sorted((c for c in cases if (c["scheme"], c["constraint"], c["dtype"]) == key
                         and math.isfinite(c["err_A"]) and c["err_A"] > 0), key=lambda c: -c["dt"])
         for a, b in zip(fixed, fixed[1:]):
@@ -181,14 +192,16 @@ def study_scene(cfg, log, comm):
     for scheme, v, constraint, dtype in cfg["cases"]:
         scene = make_scene(cfg["scene"], cfg["over"], cfg["t_end"], cfg["output_every"],
                            [f"numerics.constraint={constraint}", f"numerics.dtype={dtype}"])
-        kw = dict(tol=v, dt=0.01) if scheme == "adaptive" else dict(dt=v)
+        tolerance = scheme in TOLERANCE_SCHEMES
+        kw = dict(tol=v, dt=0.01) if tolerance else dict(dt=v)
         c = run_case(scene, scheme, full=full, **kw)
         c.update(constraint=constraint, dtype=dtype)
         c["err_A"], c["err_P"], c["err_A_end"] = error(c, ref)
         cases.append(c)
-        log(f"  {_label(c):13s} {'tol' if scheme == 'adaptive' else 'dt'} {v:<8g} err_A "
+        log(f"  {_label(c):13s} {'tol' if tolerance else 'dt'} {v:<8g} err_A "
             f"{c['err_A']:.2e} err_P {c['err_P']:.2e} end {c['err_A_end']:.2e} wall "
-            f"{c['wall']:7.2f} s steps {c['steps']:6d} rhs {c['rhs']:6d} {c['status'][:40]}")
+            f"{c['wall']:7.2f} s steps {c['steps']:6d} rhs {c['rhs']:6d} krylov "
+            f"{c['products']:6d} {c['status'][:40]}")
     ref2 = [c for c in cases if c["scheme"] == "etdrk2" and c["dtype"] == "float64"
             and c["dt"] == 2 * cfg["ref_dt"]]
     rich = ref2[0]["err_A"] / 3.0 if ref2 else None   # second order: err(ref) ~ |ref2 - ref| / 3
@@ -329,7 +342,7 @@ def targets(results):
 
 def table(results):
     lines = [f"{'scene':>14} {'scheme':>13} {'dt/tol':>8} {'err_A':>9} {'err_P':>9} {'A_end':>9} "
-             f"{'order':>6} {'wall s':>8} {'steps':>6} {'rhs':>6} {'rej':>4}"]
+             f"{'order':>6} {'wall s':>8} {'steps':>6} {'rhs':>6} {'rej':>4} {'krylov':>6}"]
     for name, g in results["scenes"].items():
         lines.append(f"{name:>14} {'reference':>13} {g['ref_dt']:>8g} "
                      f"{g['richardson_err_A'] or float('nan'):9.2e} {'(Richardson)':>26} "
@@ -338,7 +351,8 @@ def table(results):
             order = f"{c['order_A']:.2f}" if "order_A" in c else ""
             lines.append(f"{name:>14} {_label(c):>13} {_value(c):>8g} {c['err_A']:9.2e} "
                          f"{c['err_P']:9.2e} {c['err_A_end']:9.2e} {order:>6} {c['wall']:8.2f} "
-                         f"{c['steps']:6d} {c['rhs']:6d} {c['rejected']:4d}")
+                         f"{c['steps']:6d} {c['rhs']:6d} {c['rejected']:4d}"
+                         + (f" {c['products']:6d}" if c.get("products") else ""))
             if c.get("f32_minus_f64_A") is not None:
                 lines.append(f"{'':>14} {'':>13} float32 - float64 (same dt): max |dA| "
                              f"{c['f32_minus_f64_A']:.2e}")
