@@ -4,6 +4,8 @@ observed orders are the schemes' orders, and the outputs are written."""
 import json
 import math
 
+from mpi4py import MPI
+
 from phagompi.runs import workprecision as wp
 
 
@@ -40,3 +42,17 @@ def test_quick_study_orders_tolerance_and_outputs(tmp_path):
     assert (tmp_path / "wp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "target 3" in wp.table(res)
     assert "krylov" in wp.table(res).splitlines()[0]
+
+
+def test_a_scene_with_an_adaptive_reference(tmp_path):
+    # the sphere section's kind of reference (``ref_tol``), on the demo's first 0.4 s: the case
+    # at the reference's own scheme and tol is the same run (error exactly 0), another is not
+    cfg = dict(scene="demo", over=wp._demo_grid(40), t_end=0.4, output_every=0.2, ref_tol=1e-3,
+               A_full=76.4476, cases=wp._cases(paper=[], etdrk2=[0.1], adaptive=[1e-3]))
+    res = {"ranks": 1, "scenes": {"demo": wp.study_scene(cfg, lambda *a: None, MPI.COMM_WORLD)}}
+    g = res["scenes"]["demo"]
+    by = {(wp._label(c), wp._value(c)): c for c in g["cases"]}
+    assert g["ref_tol"] == 1e-3 and g["ref_dt"] is None and g["richardson_err_A"] is None
+    assert by[("adaptive", 1e-3)]["err_A"] == 0.0 and by[("adaptive", 1e-3)]["err_P"] == 0.0
+    assert by[("etdrk2", 0.1)]["err_A"] > 0
+    assert "(adaptive)" in wp.table(res)

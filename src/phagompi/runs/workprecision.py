@@ -3,8 +3,9 @@
 Scenes (issue 13): the built-in ``demo`` (r_c 10 cell, r_p 3 bead, alpha 4, box 32 um) to
 t = 30 s at dx 0.8 (40^3), and an r_c 14 / r_p 10 engulfment (the ``sphere`` scene in a
 56x56x72 box at dx 0.8, cell centre [22.4, 22.4, 18.4]) to t = 100 s.  For each: a reference
-(ETDRK2 at a small dt, its own error estimated by Richardson against twice that dt, which is
-also a case of the ladder), then every case, all run one after the other in this process:
+(the demo's: ETDRK2 at a small dt, its own error estimated by Richardson against twice that dt,
+which is also a case of the ladder; the sphere's: ``adaptive`` at tol 1e-6, ``ref_tol``), then
+every case, all run one after the other in this process:
 ``paper``, ``etdrk2`` (dt ladders), ``adaptive``, ``sbdf2`` and ``hybrid`` (tolerance
 ladders; :data:`TOLERANCE_SCHEMES`), all with the linearly implicit volume constraint,
 ``paper`` with ``numerics.constraint = "explicit"`` (the old
@@ -78,11 +79,15 @@ FULL = {
                          explicit=[0.04, 0.02], float32=[0.05], sbdf2=[1e-3, 1e-4, 1e-5],
                          hybrid=[1e-3, 1e-4, 1e-5])),
         "sphere dx 0.8": dict(
-            scene="sphere", over=SPHERE, t_end=100.0, output_every=0.4, ref_dt=0.05,
-            # A_full of this box: its reference run blows up at dt 0.1 and 0.05 (t = 5 s) and
-            # gives 865.256 at dt 0.025 (measured); checking that at dt 0.0125 costs more than
-            # the study, so the value is given (a normalisation, common to every case)
-            A_full=865.256,
+            # the reference: `adaptive` at tol 1e-6 (ETDRK2 at dt 0.05 resolved A only to
+            # 1.4e-4 by Richardson here, above the errors of the cases it judged; tol 1e-6 is
+            # within 1.7e-6 of ETDRK2 at dt 0.0125 over 0-50 s: docs/benchmarks.md, "`sbdf2`,
+            # the integrator")
+            scene="sphere", over=SPHERE, t_end=100.0, output_every=0.4, ref_tol=1e-6,
+            # A_full of this box, given (its own reference run blows up at dt 0.1 and 0.05):
+            # 863.122 +- 0.0094 (the `smooth` static fields' cached A_full, docs/benchmarks.md,
+            # "Item 7"); a normalisation, common to every case
+            A_full=863.122,
             cases=_cases(paper=[0.1], etdrk2=[0.1], adaptive=[1e-4], explicit=[0.04],
                          sbdf2=[1e-4], hybrid=[1e-4])),
     },
@@ -186,8 +191,13 @@ def _orders(cases):
 def study_scene(cfg, log, comm):
     base = make_scene(cfg["scene"], cfg["over"], cfg["t_end"], cfg["output_every"])
     full = {0: cfg["A_full"]} if "A_full" in cfg else _full(base, comm, log)
-    ref = run_case(base, "etdrk2", dt=cfg["ref_dt"], full=full)
-    log(f"  reference ETDRK2 dt {cfg['ref_dt']:g}: {ref['wall']:.1f} s, {ref['status']}")
+    if "ref_tol" in cfg:         # adaptive at a tight tol; no Richardson estimate of its error
+        ref = run_case(base, "adaptive", dt=0.01, tol=cfg["ref_tol"], full=full)
+        what = f"adaptive tol {cfg['ref_tol']:g}"
+    else:
+        ref = run_case(base, "etdrk2", dt=cfg["ref_dt"], full=full)
+        what = f"ETDRK2 dt {cfg['ref_dt']:g}"
+    log(f"  reference {what}: {ref['wall']:.1f} s, {ref['steps']} steps, {ref['status']}")
     cases = []
     for scheme, v, constraint, dtype in cfg["cases"]:
         scene = make_scene(cfg["scene"], cfg["over"], cfg["t_end"], cfg["output_every"],
@@ -203,7 +213,7 @@ def study_scene(cfg, log, comm):
             f"{c['wall']:7.2f} s steps {c['steps']:6d} rhs {c['rhs']:6d} krylov "
             f"{c['products']:6d} {c['status'][:40]}")
     ref2 = [c for c in cases if c["scheme"] == "etdrk2" and c["dtype"] == "float64"
-            and c["dt"] == 2 * cfg["ref_dt"]]
+            and "ref_dt" in cfg and c["dt"] == 2 * cfg["ref_dt"]]
     rich = ref2[0]["err_A"] / 3.0 if ref2 else None   # second order: err(ref) ~ |ref2 - ref| / 3
     if rich is not None:
         log(f"  Richardson estimate of the reference's A error: {rich:.2e}")
@@ -214,7 +224,8 @@ def study_scene(cfg, log, comm):
             twin = [d for d in cases if d["dtype"] == "float64" and d["scheme"] == c["scheme"]
                     and d["dt"] == c["dt"] and d["constraint"] == c["constraint"]]
             c["f32_minus_f64_A"] = error(c, twin[0])[0] if twin else None
-    return dict(t_end=cfg["t_end"], output_every=cfg["output_every"], ref_dt=cfg["ref_dt"],
+    return dict(t_end=cfg["t_end"], output_every=cfg["output_every"], ref_dt=cfg.get("ref_dt"),
+                ref_tol=cfg.get("ref_tol"),
                 A_full=full[0], n=base["grid"]["n"], dx=base["grid"]["dx"],
                 richardson_err_A=rich, ref_wall=ref["wall"], ref_steps=ref["steps"],
                 ref_t=ref["t"], ref_A=ref["A"], ref_P=ref["P"], cases=[_strip(c) for c in cases])
@@ -344,8 +355,10 @@ def table(results):
     lines = [f"{'scene':>14} {'scheme':>13} {'dt/tol':>8} {'err_A':>9} {'err_P':>9} {'A_end':>9} "
              f"{'order':>6} {'wall s':>8} {'steps':>6} {'rhs':>6} {'rej':>4} {'krylov':>6}"]
     for name, g in results["scenes"].items():
-        lines.append(f"{name:>14} {'reference':>13} {g['ref_dt']:>8g} "
-                     f"{g['richardson_err_A'] or float('nan'):9.2e} {'(Richardson)':>26} "
+        ref = g["ref_dt"] if g.get("ref_dt") is not None else g["ref_tol"]
+        kind = "(Richardson)" if g.get("ref_dt") is not None else "(adaptive)"
+        lines.append(f"{name:>14} {'reference':>13} {ref:>8g} "
+                     f"{g['richardson_err_A'] or float('nan'):9.2e} {kind:>26} "
                      f"{g['ref_wall']:8.2f} {g['ref_steps']:6d}")
         for c in g["cases"]:
             order = f"{c['order_A']:.2f}" if "order_A" in c else ""
