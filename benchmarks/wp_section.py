@@ -25,8 +25,10 @@ if schemes:
 if os.environ.get("TOLS"):
     tols = [float(t) for t in os.environ["TOLS"].split(",")]
     cfg["cases"] = [c for c in cfg["cases"] if c[0] not in wp.TOLERANCE_SCHEMES or c[1] in tols]
-res = {"ranks": MPI.COMM_WORLD.Get_size(), "quick": False,
-       "scenes": {f"{name} dx 0.8": wp.study_scene(cfg, print, MPI.COMM_WORLD)}}
-print(wp.table(res), flush=True)
-if MPI.COMM_WORLD.Get_rank() == 0:
+comm = MPI.COMM_WORLD
+log = print if comm.Get_rank() == 0 else (lambda *a: None)      # one copy of each line
+res = {"ranks": comm.Get_size(), "quick": False,
+       "scenes": {f"{name} dx 0.8": wp.study_scene(cfg, log, comm)}}
+log(wp.table(res), flush=True)
+if comm.Get_rank() == 0:
     wp.write_json(res, out)

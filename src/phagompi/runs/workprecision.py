@@ -192,7 +192,7 @@ def study_scene(cfg, log, comm):
     base = make_scene(cfg["scene"], cfg["over"], cfg["t_end"], cfg["output_every"])
     full = {0: cfg["A_full"]} if "A_full" in cfg else _full(base, comm, log)
     if "ref_tol" in cfg:         # adaptive at a tight tol; no Richardson estimate of its error
-        ref = run_case(base, "adaptive", dt=0.01, tol=cfg["ref_tol"], full=full)
+        ref = run_case(base, "adaptive", tol=cfg["ref_tol"], full=full)
         what = f"adaptive tol {cfg['ref_tol']:g}"
     else:
         ref = run_case(base, "etdrk2", dt=cfg["ref_dt"], full=full)
