@@ -21,7 +21,7 @@ def _scripted(monkeypatch, outcomes):
 
 
 def _ref():
-    return {"numerics": {"reference_dt": 0.4}}
+    return {"numerics": {"reference_dt": 0.4}, "grid": {"n": [48, 48, 56], "dx": 0.8}}
 
 
 def test_a_sound_first_run_is_taken_as_is(monkeypatch):
@@ -77,8 +77,9 @@ def test_a_geometry_failure_is_refused_at_once(monkeypatch):
 
 
 def test_two_blow_ups_at_the_same_model_time_stop_the_ladder(monkeypatch):
-    """Issue 22 item 4: the same model time at two step sizes is not a step-size limit: one
-    line, exit status 3 (BlowUp), no third run; blow-ups at times that differ go on halving."""
+    """The same model time at two step sizes is not a step-size limit: one line, exit status 3
+    (BlowUp), no third run, naming the 1.5x finer grid that would tell the grid from the model;
+    blow-ups at times that differ go on halving."""
     lines = []
     seen = _scripted(monkeypatch, [reference.NonFinite("x", 23.12, "rho"),
                                    reference.NonFinite("x", 23.08, "rho"), 84.0, 84.0])
@@ -87,6 +88,8 @@ def test_two_blow_ups_at_the_same_model_time_stop_the_ladder(monkeypatch):
     assert seen == [0.4, 0.2] and info.value.exit_status == 3
     text = str(info.value)
     assert "\n" not in text and "same model time" in text and "t = 23.12 s" in text
+    assert "model's only when a grid at least 1.5x finer" in text
+    assert "--set grid.dx=0.533333 --set 'grid.n=[72,72,84]'" in text
     # a step-size blow-up comes later at the smaller step: the ladder goes on
     seen = _scripted(monkeypatch, [reference.NonFinite("x", 3.2, "rho"),
                                    reference.NonFinite("x", 2.0, "rho"), 84.0, 84.0])

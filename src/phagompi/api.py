@@ -113,8 +113,9 @@ def run(scene=None, out=None, *, overrides=(), overwrite=False, comm=None, **set
 def resume(directory, *, overrides=(), checkpoint=None, comm=None, **sets):
     """Continue the run in ``directory`` from its newest valid checkpoint (or ``checkpoint``),
     exactly as ``phagompi resume``; only the keys of ``phagompi.setup.scene.RESUMABLE``
-    (``RESUMABLE_TEXT``: time.t_end, time.progress_every, numerics.threads and output.*) may be
-    overridden."""
+    (``RESUMABLE_TEXT``: time.t_end, time.progress_every, the settled stop's time.settle_*,
+    numerics.threads and output.*) may be overridden, and grid.n with grid.dx for another grid
+    of the same box (the state resampled spectrally onto it)."""
     from phagompi.runs.resume import resume_run
 
     status = resume_run(directory, overrides_of(overrides, sets), checkpoint=checkpoint, comm=comm)

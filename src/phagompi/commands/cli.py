@@ -270,7 +270,8 @@ def build_parser():
     rs = sub.add_parser("resume", help="continue a run from its newest valid checkpoint")
     rs.add_argument("directory")
     rs.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help=f"{RESUMABLE_TEXT} only")
+                    help=f"{RESUMABLE_TEXT} only; and grid.n with grid.dx for another grid of "
+                         "the same box (the state resampled spectrally)")
     rs.add_argument("--checkpoint", default=None, help="a named checkpoint file instead")
     rs.add_argument("--threads", type=int, default=None, metavar="T", help=THREADS_HELP)
     rs.set_defaults(func=cmd_resume)

@@ -23,8 +23,10 @@ def cmd_sweep(args):
         return 0
     if args.summary_only:
         return summary_only(sweep, args.case, comm)
+    if args.refine < 0:
+        raise SweepError(f"--refine {args.refine}: must be >= 0")
     return run_sweep(sweep, comm, group_size=args.group_size, retry_failed=args.retry_failed,
-                     case=args.case)
+                     case=args.case, refine=args.refine)
 
 
 def add_parser(sub):
@@ -47,5 +49,9 @@ def add_parser(sub):
                         "nothing")
     s.add_argument("--retry-failed", action="store_true",
                    help="run failed and unstable cases again from the start")
+    s.add_argument("--refine", type=int, default=0, metavar="K",
+                   help="up to K times, move a case whose resolution monitor warns (or that stops "
+                        "unstable) onto the 1.5x finer grid of its box, from its last checkpoint "
+                        "before the warning (default 0: off)")
     s.set_defaults(func=cmd_sweep)
     return s

@@ -276,3 +276,83 @@ def load_history(path, grid, names):
         return [grid.xp.ascontiguousarray(
             _read_distributed(f, f"history/{name}", grid, grid.spectral_slices, path)
             .astype(grid.complex_dtype)) for name in names]
+
+
+# ---------------------------------------------------------------------------- another grid
+def _mode_map(n_old, n_new, sl, last):
+    """For the new grid's local spectral indices ``sl`` along one axis: (old index, factor)
+    of each, or (-1, 0) where the old grid has no such mode.  Modes |m| < n/2 of both grids are
+    copied; the old grid's Nyquist mode (even n_old) is split in halves onto the new grid's
+    +n_old/2 and -n_old/2 (trigonometric interpolation) when the new grid is finer; the new
+    grid's own Nyquist mode is left empty when it is coarser.  ``last``: the real-to-complex
+    axis (indices 0..n/2, the negative half implied)."""
+    new = numpy.arange(sl.start, sl.stop)
+    m = new if last else numpy.where(new <= (n_new - 1) // 2, new, new - n_new)
+    if not last and n_new % 2 == 0:
+        m = numpy.where(new == n_new // 2, -(n_new // 2), m)
+    idx = numpy.full(new.size, -1, dtype=numpy.int64)
+    fac = numpy.zeros(new.size)
+    inside = (2 * numpy.abs(m) < n_old) & (2 * numpy.abs(m) < n_new)
+    idx[inside] = numpy.where(m[inside] >= 0, m[inside], m[inside] + n_old)
+    fac[inside] = 1.0
+    if n_old % 2 == 0 and n_new >= n_old:
+        nyq = numpy.abs(m) == n_old // 2
+        idx[nyq] = n_old // 2
+        fac[nyq] = 0.5 if n_new > n_old else 1.0
+    return idx, fac
+
+
+def _verify(f, name, old_shape, comm, path):
+    """The checksum of ``name`` (a dataset of another grid), read in slabs of its first axis."""
+    dset = f[name]
+    n0 = dset.shape[0]
+    r, size = comm.Get_rank(), comm.Get_size()
+    sl = (slice(r * n0 // size, (r + 1) * n0 // size),) + tuple(slice(0, n) for n in dset.shape[1:])
+    block = dset[sl] if sl[0].stop > sl[0].start else numpy.zeros((0,) + dset.shape[1:], dset.dtype)
+    want = dset.attrs.get("checksum")
+    got = checksum(comm, block, sl, dset.shape)
+    if want is None or int(want) != got:
+        raise CheckpointError(f"{path}: dataset {name} fails its checksum (corrupted file)")
+
+
+def load_resampled(path, grid, names, old_shape):
+    """The state of a checkpoint written on another grid of the same box (global real shape
+    ``old_shape``), resampled onto ``grid`` by spectral interpolation: the Fourier coefficients
+    of the modes both grids hold are copied (zero padding onto a finer grid, truncation onto a
+    coarser one; see :func:`_mode_map` for the Nyquist modes).  A band-limited field the old
+    grid resolves is the same function on the new one to round-off.  Each dataset's checksum
+    is verified; every rank reads only the old modes its own pencil needs."""
+    path = Path(path)
+    old_shape = tuple(int(n) for n in old_shape)
+    maps = [_mode_map(old_shape[a], grid.shape[a], grid.spectral_slices[a], a == 2)
+            for a in range(3)]
+    state = []
+    try:
+        f = h5py.File(path, "r", driver="mpio", comm=grid.comm)
+    except OSError as exc:
+        raise CheckpointError(f"{path}: not a readable HDF5 file ({exc})") from None
+    with f:
+        for name in names:
+            key = f"state/{name}"
+            if key not in f:
+                raise CheckpointError(f"{path}: dataset {key} is missing (truncated or incomplete file)")
+            want = (old_shape[0], old_shape[1], old_shape[2] // 2 + 1)
+            if tuple(f[key].shape) != want:
+                raise CheckpointError(f"{path}: dataset {key} has shape {f[key].shape}, not the "
+                                      f"{want} of its grid {list(old_shape)}")
+            _verify(f, key, old_shape, grid.comm, path)
+            used = [idx[idx >= 0] for idx, _ in maps]
+            out = numpy.zeros(grid.spectral_local_shape, dtype=grid.complex_dtype)
+            if all(u.size for u in used):
+                lo = [int(u.min()) for u in used]
+                box = f[key][tuple(slice(a, int(u.max()) + 1) for a, u in zip(lo, used))]
+                sel = [numpy.flatnonzero(idx >= 0) for idx, _ in maps]
+                src = [idx[s] - a for (idx, _), s, a in zip(maps, sel, lo)]
+                part = box[numpy.ix_(*src)]
+                for axis, ((_, fac), s) in enumerate(zip(maps, sel)):
+                    shape = [1, 1, 1]
+                    shape[axis] = s.size
+                    part = part * fac[s].reshape(shape)
+                out[numpy.ix_(*sel)] = part
+            state.append(grid.xp.ascontiguousarray(grid.backend.from_host(out)))
+    return state

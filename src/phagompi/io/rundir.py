@@ -73,6 +73,7 @@ class RunDirectory:
     CHECKPOINTS = "checkpoints"
     SNAPSHOTS = "snapshots"
     XDMF = "fields.xdmf"
+    RESOLUTION = "resolution.json"
     STATUSES = ("running", "done", "interrupted", "unstable")
 
     def __init__(self, path):
@@ -200,6 +201,23 @@ class RunDirectory:
             return ""
         lines = [ln for ln in text.splitlines() if ln.startswith(STOP_PREFIX)]
         return lines[-1][len(STOP_PREFIX):].removeprefix("stopped: ") if lines else ""
+
+    # resolution.json
+    def write_resolution(self, record, comm):
+        """resolution.json (rank 0, atomically): the resolution monitor's verdict on the run so
+        far (:meth:`~phagompi.simulation.monitor.ResolutionMonitor.record`), for sweeps and
+        scripts."""
+        if comm.Get_rank() == 0:
+            tmp = self.path / f".{self.RESOLUTION}.tmp"
+            tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+            tmp.replace(self.path / self.RESOLUTION)
+
+    def resolution(self):
+        """resolution.json as a dict ({} when absent or unreadable)."""
+        try:
+            return json.loads((self.path / self.RESOLUTION).read_text())
+        except (OSError, ValueError):
+            return {}
 
     # observables.csv
     def observables_writer(self, columns, comm, keep_rows=None):

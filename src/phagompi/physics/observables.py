@@ -7,6 +7,9 @@
 * ``P(t) = Int |p| / Int rho``: actin per cell volume.  ``P_i`` assigns each point's actin to
   the body whose nucleation field Psi is largest there (the substrate counts as a body), so the
   P_i of all bodies add up to P; for one particle P_1 = P.
+* ``tail_rho``, ``tail_p``: the resolution monitor, each evolved field's spectral tail (the
+  fraction of its fluctuation energy above 2/3 of the Nyquist wavenumber,
+  :meth:`~phagompi.core.grid.Grid.spectral_tails`; p's three components together).
 * ``overlap = sum_i Int Phi_i rho`` (micron^3, unnormalised; defined without a reference),
   ``volume = Int rho``, ``rho_min``, ``rho_max``; with a substrate ``contact_substrate =
   Int Phi_s rho`` (an absolute overlap, micron^3: the paper defines no A_full for it).
@@ -31,6 +34,11 @@ class Observables:
                 self.columns += [f"A_{i + 1}", f"P_{i + 1}"]
         if self.substrate:
             self.columns += ["contact_substrate"]
+        #: the evolved fields and the state components each one is made of
+        self.fields = {"rho": (0,)}
+        if problem.model.evolve_actin:
+            self.fields["p"] = (1, 2, 3)
+        self.columns += [f"tail_{name}" for name in self.fields]
         self._regions_for = None
 
     def _regions(self, active):
@@ -84,6 +92,9 @@ class Observables:
             if self.n_particles > 1:
                 row[f"A_{i + 1}"], row[f"P_{i + 1}"] = a_i, p_i
         row["A"] = sum(a_values) / len(a_values) if a_values else math.nan
+        tails = g.spectral_tails([[state[k] for k in ks] for ks in self.fields.values()])
+        for name, tail in zip(self.fields, tails):
+            row[f"tail_{name}"] = tail
         if self.substrate:
             sub = next(b for b in model.bodies if b.kind == "substrate")
             row["contact_substrate"] = g.integral(sub.Phi * rho)

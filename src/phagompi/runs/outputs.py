@@ -7,6 +7,7 @@ import json
 import math
 import time
 
+from phagompi.analysis.extrapolate import final_engulfment
 from phagompi.io.checkpoint import write_checkpoint
 
 
@@ -15,6 +16,15 @@ def a_text(row):
     if math.isfinite(row["A"]):
         return f"A = {row['A']:.4f}"
     return f"overlap = {row['overlap']:.4g} um^3 (A: no reference)"
+
+
+def tail_text(row):
+    """``tail 3.1e-04 (p)``: the worst field's spectral tail (the resolution monitor)."""
+    tails = {k[5:]: v for k, v in row.items() if k.startswith("tail_")}
+    if not tails:
+        return ""
+    field = max(tails, key=lambda f: tails[f] if math.isfinite(tails[f]) else math.inf)
+    return f"tail {tails[field]:.1e} ({field})"
 
 
 class Progress:
@@ -28,7 +38,8 @@ class Progress:
         row = self.output.latest(sim)
         el = time.perf_counter() - sim.wall_start
         rate = (sim.step - sim.step_start) / el if el > 0 else float("nan")
-        head = f"t = {sim.t:8.3f} s  {a_text(row)}  P = {row['P']:.4f}  V = {row['volume']:.1f}  "
+        head = (f"t = {sim.t:8.3f} s  {a_text(row)}  P = {row['P']:.4f}  V = {row['volume']:.1f}  "
+                f"{tail_text(row)}  ")
         if sim.adaptive:
             sim.log(head + f"dt = {sim.integrator.dt_next:.3g}  {rate:6.1f} steps/s  "
                            f"{sim.rejections} rejected")
@@ -67,3 +78,49 @@ class Checkpointer:
         else:
             sim.log(f"checkpoint {path} ({sim.trigger}, t = {sim.t:g} s, step {sim.step})")
         return path
+
+
+#: flags of :func:`~phagompi.analysis.extrapolate.final_engulfment` a settled stop accepts
+SETTLED_FLAGS = ("ok", "saturated")
+
+
+class SettledStop:
+    """Action: the settled stop of a long run (``time.settle_err`` > 0).  From
+    ``time.settle_after`` on, every ``time.settle_every``, A(t -> inf) is extrapolated from the
+    run's rows so far (:func:`~phagompi.analysis.extrapolate.final_engulfment`, the sweep's own
+    estimate); once its flag is ``ok`` or ``saturated`` and its error bar is within
+    ``settle_err``, the run stops there (after this step's callbacks: the end-of-run row and
+    checkpoint are written as at t_end).  ``result``: (t, A_inf, err, flag, reason) of the
+    last try; ``settled``: True once it stopped the run.  ``earlier``: a resumed run's rows
+    before its checkpoint (:func:`~phagompi.runs.run.earlier_rows`)."""
+
+    def __init__(self, output, err, after, earlier=()):
+        self.output, self.err, self.after = output, float(err), float(after)
+        self.earlier = list(earlier)        # a resumed run's rows before its checkpoint
+        self.result = None
+        self.settled = False
+
+    def __call__(self, sim):
+        if sim.t < self.after - sim.eps or sim.final or not self.err > 0:
+            return
+        rows = self.earlier + self.output.rows
+        t = [r["t"] for r in rows]
+        a = [r["A"] for r in rows]
+        a_inf, err, flag, details = final_engulfment(t, a)
+        self.result = (sim.t, a_inf, err, flag, details.get("reason", ""))
+        if flag in SETTLED_FLAGS and err <= self.err:
+            self.settled = True
+            sim.log(f"settled at t = {sim.t:g} s: A_inf = {a_inf:.4f} +- {err:.2g} ({flag}; "
+                    f"time.settle_err = {self.err:g}); stopping before time.t_end")
+            sim.stop(final=True)
+
+    def summary(self):
+        """One line: settled (when and at what), or why not, with the run time reached."""
+        if self.result is None:
+            return (f"settled stop: not tried (the run ended before time.settle_after = "
+                    f"{self.after:g} s)")
+        t, a_inf, err, flag, reason = self.result
+        if self.settled:
+            return f"settled stop: at t = {t:g} s, A_inf = {a_inf:.4f} +- {err:.2g} ({flag})"
+        return (f"settled stop: NOT settled by t = {t:g} s (A_inf = {a_inf:.4f} +- {err:.2g}, "
+                f"{flag}: {reason}); raise time.t_end")

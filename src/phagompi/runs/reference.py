@@ -32,7 +32,8 @@ the next halving agrees with it to 1e-3 (a step at the edge of stability can set
 spurious state).  The blow-up time is found to the step (a finite check after every step); a
 reference that blows up at the same model time at two step sizes (within ``SAME_TIME``) is not
 a step-size problem, and the ladder stops there with :class:`BlowUp` (exit status 3) instead of
-spending minutes on each further halving.  A reference that fails on its geometry (its scene
+spending minutes on each further halving; its message names the 1.5x finer grid that tells the
+grid's limit from the model's.  A reference that fails on its geometry (its scene
 refused, the shell does not fit the box) is refused at once, at any step.  The reference must
 itself be sound: a bulk (rho_max >= 0.8), a volume within 1 % of V0, and a steady overlap;
 otherwise the scene is refused with the reason.  Results are cached on disk by every
@@ -61,6 +62,7 @@ from phagompi.physics.geometry import particle_shape, unit
 from phagompi.setup.scene import SceneError
 from phagompi.physics.static_fields import tanh_sphere
 from phagompi.core.timesteppers import SCHEMES, make_integrator
+from phagompi.core.grid import refined
 from phagompi.runs.afull_cache import CacheError, Partial, cache_refusal, cached_entry, store
 from phagompi.simulation.callbacks import nonfinite_fields
 from phagompi.simulation.loop import Simulation
@@ -94,8 +96,9 @@ class SanityFailure(SceneError):
 
 
 class BlowUp(SceneError):
-    """The reference blows up at the same model time at two step sizes: the model, not the
-    step, fails there; ``phagompi`` exits with status 3 (:attr:`exit_status`)."""
+    """The reference blows up at the same model time at two step sizes: not the step; the grid
+    or the model fails there (only a grid at least 1.5 times finer that stops at the same time
+    makes it the model's); ``phagompi`` exits with status 3 (:attr:`exit_status`)."""
 
     exit_status = 3
 
@@ -221,10 +224,14 @@ def _run_with_retries(ref, comm, log, main_rhs=None, signals=None):
         except NonFinite as exc:
             reason = str(exc)
             if blown is not None and same_time(blown[1], exc.t, blown[0]):
+                g = ref["grid"]
+                fdx, fn = refined(g["n"], g["dx"])
                 raise BlowUp(f"reference run for A_full goes non-finite at the same model time at "
                              f"reference_dt {blown[0]:g} (t = {blown[1]:.4g} s) and {dt:g} (t = "
-                             f"{exc.t:.4g} s): not a step-size limit, the model blows up there; "
-                             "change the scene (model.alpha, the particle, grid.dx)") from None
+                             f"{exc.t:.4g} s): not a step-size limit; the grid's or the model's: "
+                             "it is the model's only when a grid at least 1.5x finer per axis "
+                             f"stops at the same model time: try --set grid.dx={fdx:.6g} --set "
+                             f"'grid.n=[{','.join(map(str, fn))}]'") from None
             if exc.t is not None:
                 blown = (dt, exc.t)
         except SanityFailure as exc:

@@ -21,7 +21,7 @@ from phagompi.core.timesteppers import SCHEMES, make_integrator
 from phagompi.io.rundir import RunDirectory
 from phagompi.io.snapshots import SnapshotWriter
 from phagompi.physics.observables import Observables
-from phagompi.runs.outputs import Checkpointer, Progress, a_text
+from phagompi.runs.outputs import Checkpointer, Progress, SettledStop, a_text
 from phagompi.runs.reference import a_full
 from phagompi.setup.build import build
 from phagompi.setup.preflight import preflight
@@ -134,6 +134,7 @@ def check_schedules(scene):
     stride(t["t_end"], t["dt"], "time.t_end")
     for key, every in (("time.output_every", t["output_every"]),
                        ("time.progress_every", t["progress_every"]),
+                       ("time.settle_every", t["settle_every"] if t["settle_err"] > 0 else 0),
                        ("output.snapshot_every", o["snapshot_every"]),
                        ("output.checkpoint_every", o["checkpoint_every"])):
         if every > 0:
@@ -171,6 +172,12 @@ def make_simulation(problem, rundir, full, log, header=None, signals=None, error
     obs = Observables(problem, full)
     keep_rows = int(header["observables_rows"]) if header is not None else None
     output = add_standard_callbacks(sim, t["output_every"], obs, rows_kept=keep_rows or 0)
+    earlier = earlier_rows(rundir, keep_rows, comm) if keep_rows else []
+    sim.callback("resolution monitor").seed(earlier)
+    if t["settle_err"] > 0:
+        sim.add_callback(Schedule.time(t["settle_every"], key="time.settle_every", land=False),
+                         SettledStop(output, t["settle_err"], t["settle_after"], earlier),
+                         name="settled stop")
     sim.add_callback(Schedule.time(t["progress_every"], key="time.progress_every", land=False),
                      Progress(output), name="progress", final=True)
     snapshots = None
@@ -189,6 +196,22 @@ def make_simulation(problem, rundir, full, log, header=None, signals=None, error
     output.writers.append(rundir.observables_writer(obs.columns + ["step"], comm,
                                                     keep_rows=keep_rows))
     return sim
+
+
+def earlier_rows(rundir, keep_rows, comm):
+    """The first ``keep_rows`` rows of a resumed run's observables.csv (t, A and the tails;
+    read by rank 0, given to every rank): the rows before the checkpoint, which the settled
+    stop's extrapolation and the monitor's worst tail count with this run's own."""
+    rows = None
+    if comm.Get_rank() == 0:
+        try:
+            cols = RunDirectory(rundir).observables()
+        except (OSError, ValueError):
+            cols = {}
+        keys = [k for k in cols if k in ("t", "A") or k.startswith("tail_")]
+        n = min([keep_rows] + [len(cols[k]) for k in keys]) if keys else 0
+        rows = [{k: float(cols[k][i]) for k in keys} for i in range(n)]
+    return comm.bcast(rows, root=0)
 
 
 def execute(problem, rundir, full, log, header=None, errors=None, history=None):
@@ -210,6 +233,8 @@ def execute(problem, rundir, full, log, header=None, errors=None, history=None):
         sim.run()
     except Unstable as exc:
         log.stop(f"stopped: {exc}")
+        rundir.write_resolution(dict(sim.callback("resolution monitor").record(),
+                                     stopped_t=sim.t), comm)
         rundir.set_status("unstable", comm)
         return EXIT_UNSTABLE
     except Interrupted as exc:
@@ -227,6 +252,10 @@ def execute(problem, rundir, full, log, header=None, errors=None, history=None):
         f"{last['volume']:.1f} ({100 * (last['volume'] / problem.model.V0 - 1):+.2f} % of V0), "
         f"{sim.step} steps, {sim.rhs_evaluations} RHS evaluations{_krylov(sim.integrator)}, "
         f"{wall:.1f} s wall; observables in {rundir.observables_path}")
+    log(sim.callback("resolution monitor").summary())
+    rundir.write_resolution(sim.callback("resolution monitor").record(), comm)
+    if t["settle_err"] > 0:
+        log(sim.callback("settled stop").summary())
     return 0
 
 

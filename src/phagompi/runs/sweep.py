@@ -17,12 +17,16 @@ import time
 from mpi4py import MPI
 
 from phagompi.core.comm import print0
-from phagompi.io.checkpoint import NoCheckpoint
+from phagompi.core.grid import refined
+from phagompi.io.checkpoint import (CheckpointError, NoCheckpoint, list_checkpoints, read_header,
+                                   validate_header)
+from phagompi.io.rundir import RunDirectory
 from phagompi.io.sweepdir import STATUSES, SweepDirectory
 from phagompi.runs.resume import resume_run
 from phagompi.runs.run import EXIT_INTERRUPTED, EXIT_UNSTABLE, run_scene
 from phagompi.setup.scene import load_scene, toml_value
 from phagompi.setup.sweep import SweepError, check_compatible, sweep_toml
+from phagompi.simulation.monitor import SAME_TIME
 from phagompi.simulation.signals import SignalFlag
 
 EXIT_FAILED = 1
@@ -150,8 +154,70 @@ def prepare(sweep, comm, write=True):
         raise SweepError(err)
 
 
-def run_case(sweep, case, action, comm, group=0):
-    """Run or resume one case on ``comm``; returns its status word."""
+def good_checkpoint(d, before):
+    """The newest valid checkpoint of case directory ``d`` at t <= ``before`` (None: the
+    newest of all), or None when there is none; serial."""
+    best = None
+    for path in list_checkpoints(d.path / RunDirectory.CHECKPOINTS):
+        try:
+            header = read_header(path)
+            validate_header(path, header)
+        except CheckpointError:
+            continue
+        if before is None or float(header["t"]) <= before + 1e-9 * max(1.0, before):
+            best = path
+    return best
+
+
+def refine_case(sweep, case, d, rc, comm):
+    """After a case's run: onto the 1.5x finer grid of its box when the resolution monitor
+    flagged it (its tail crossed output.tail_threshold) or it stopped unstable, from its newest
+    checkpoint before the crossing (else from the start); returns the new exit status, or None
+    when nothing was to do.  A stop at the same model time (within SAME_TIME) on the finer grid
+    as on the coarser one is recorded as the model's."""
+    plan_ = None
+    if comm.Get_rank() == 0:
+        res = d.resolution()
+        if rc == EXIT_UNSTABLE or res.get("above"):
+            scene = d.read_scene()
+            n, dx = scene["grid"]["n"], float(scene["grid"]["dx"])
+            fdx, fn = refined(n if isinstance(n, list) else [n] * 3, dx)
+            before = res.get("first_above_t")
+            ckpt = good_checkpoint(d, before)
+            why = (f"stopped unstable at t = {res.get('stopped_t', math.nan):g} s"
+                   if rc == EXIT_UNSTABLE else
+                   f"spectral tail {res.get('first_above_tail', math.nan):.2g} of "
+                   f"{res.get('first_above_field')} above {res.get('threshold')} at t = "
+                   f"{before:g} s")
+            plan_ = (fdx, fn, None if ckpt is None else str(ckpt), why, res.get("stopped_t"),
+                     dx)
+    plan_ = comm.bcast(plan_, root=0)
+    if plan_ is None:
+        return None
+    fdx, fn, ckpt, why, stopped, dx = plan_
+    grid = [f"grid.n={toml_value(fn)}", f"grid.dx={fdx!r}"]
+    where = f"from {ckpt}" if ckpt else "from t = 0 (no checkpoint before the crossing)"
+    print0(f"[sweep] {case.id}: {why} at dx {dx:.6g}: onto dx {fdx:.6g} "
+           f"({'x'.join(map(str, fn))}) {where}", comm=comm)
+    if comm.Get_rank() == 0:
+        d.append_log(f"phagompi sweep: {why} at dx {dx:.6g}; refined onto dx {fdx:.6g} {where}")
+    if ckpt:
+        rc = resume_run(d.path, case.resumable + grid, checkpoint=ckpt, comm=comm)
+    else:
+        rc = run_scene(sweep.base_source, case.overrides + grid, d.path, overwrite=True,
+                       comm=comm)
+    if comm.Get_rank() == 0 and rc == EXIT_UNSTABLE and stopped is not None:
+        again = d.resolution().get("stopped_t")
+        if again is not None and abs(again - stopped) <= SAME_TIME * stopped:
+            d.append_log(f"phagompi sweep: stopped again at t = {again:g} s on the 1.5x finer grid "
+                         f"(dx {fdx:.6g}; dx {dx:.6g}: {stopped:g} s): the model's blow-up")
+    return rc
+
+
+def run_case(sweep, case, action, comm, group=0, refine=0):
+    """Run or resume one case on ``comm``; returns its status word.  ``refine``: how many
+    times a case the resolution monitor flags (or that stops unstable) goes on to the 1.5x finer
+    grid of its box (:func:`refine_case`)."""
     d = case_dir(sweep, case)
     leader = comm.Get_rank() == 0
     info = d.info() if leader else {}
@@ -176,6 +242,13 @@ def run_case(sweep, case, action, comm, group=0):
                     print0(f"[sweep] {case.id}: {exc}; running it from the start", comm=comm)
             if rc is None:
                 rc = run_scene(sweep.base_source, case.overrides, d.path, overwrite=True, comm=comm)
+            for _ in range(refine):
+                if WORD_OF_EXIT.get(rc) not in ("done", "unstable"):
+                    break
+                step = refine_case(sweep, case, d, rc, comm)
+                if step is None:
+                    break
+                rc = step
             status = WORD_OF_EXIT.get(rc, "failed")
             if status == "failed":
                 message = f"exit status {rc}"
@@ -200,8 +273,9 @@ def run_case(sweep, case, action, comm, group=0):
     return status
 
 
-def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None):
-    """``phagompi sweep``: run the cases (all, or only index ``case``); returns the exit status."""
+def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None, refine=0):
+    """``phagompi sweep``: run the cases (all, or only index ``case``); returns the exit status.
+    ``refine``: see :func:`run_case`."""
     comm = MPI.COMM_WORLD if comm is None else comm
     size, rank = comm.Get_size(), comm.Get_rank()
     n = len(sweep.cases)
@@ -230,7 +304,8 @@ def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None):
                    f"ranks are not a multiple of --group-size {group_size})", comm=comm)
         stopped = 0
         if group_comm != MPI.COMM_NULL:
-            stopped = _run_group(sweep, todo[color::groups], action_of, group_comm, color, flag)
+            stopped = _run_group(sweep, todo[color::groups], action_of, group_comm, color, flag,
+                                 refine)
             group_comm.Free()
         _wait(comm)                        # a group that finished early sleeps, not spins
     finally:
@@ -249,7 +324,7 @@ def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None):
     return comm.bcast(result, root=0)
 
 
-def _run_group(sweep, mine, action_of, comm, color, flag):
+def _run_group(sweep, mine, action_of, comm, color, flag, refine=0):
     """One group's cases in turn; returns 1 if a signal stopped it."""
     for k, i in enumerate(mine):
         if comm.allreduce(flag.seen(), op=MPI.MAX):
@@ -259,7 +334,7 @@ def _run_group(sweep, mine, action_of, comm, color, flag):
         c = sweep.cases[i]
         print0(f"[sweep] group {color}: case {c.id} ({k + 1}/{len(mine)} of this group): "
                f"{action_of[i]}", comm=comm)
-        status = run_case(sweep, c, action_of[i], comm, group=color)
+        status = run_case(sweep, c, action_of[i], comm, group=color, refine=refine)
         if comm.Get_rank() == 0:
             row = write_summary(sweep)[i]
             print(f"[sweep] group {color}: case {c.id}: {status}, A_final {row['A_final'] or '-'}, "

@@ -19,7 +19,7 @@ from pathlib import Path
 from phagompi.core.errors import InputError
 from phagompi.core.backend import BACKENDS, DTYPES
 from phagompi.core.fft import DECOMPOSITIONS
-from phagompi.core.grid import DEALIAS_MODES
+from phagompi.core.grid import DEALIAS_MODES, TAIL_THRESHOLD
 from phagompi.core.timesteppers import SCHEMES
 from phagompi.physics.parameters import TABLE_1
 from phagompi.physics.static_fields import STATIC_INITS
@@ -48,6 +48,10 @@ SECTIONS = {
         "krylov_rtol": ("num", 1e-2, 1e-10, 0.5, "sbdf2, hybrid: residual reduction of each step's solve"),
         "output_every": ("num", 1.0, 1e-6, 1e7, "observables interval, s"),
         "progress_every": ("num", 5.0, 1e-6, 1e7, "progress line interval, s of simulated time"),
+        "settle_err": ("num", 0.0, 0.0, 1.0, "stop once the extrapolated A(t -> inf) has an "
+                       "error bar within this (0: off; run to t_end)"),
+        "settle_after": ("num", 50.0, 0.0, 1e7, "the settled stop is tried from this time on, s"),
+        "settle_every": ("num", 10.0, 1e-6, 1e7, "the settled stop is tried every this, s"),
     },
     "model": {
         "alpha": ("num", TABLE_1["alpha"], 0.0, 1e3, "actin ratcheting velocity, micron/s"),
@@ -80,6 +84,8 @@ SECTIONS = {
         "checkpoint_wall": ("num", 30.0, 0.0, 1e6, "checkpoint interval, minutes of wall time (0: off)"),
         "checkpoint_keep": ("int", 2, 1, 1000, "how many of the newest checkpoints to keep"),
         "snapshot_every": ("num", 0.0, 0.0, 1e7, "ParaView snapshot interval, s (0: off)"),
+        "tail_threshold": ("num", TAIL_THRESHOLD, 0.0, 1.0, "resolution monitor: warn when a field's "
+                           "energy fraction above 2/3 of the Nyquist wavenumber exceeds this"),
     },
     "numerics": {
         "dtype": ("choice", "float64", tuple(DTYPES), None, "real precision"),
@@ -131,11 +137,28 @@ RETIRED = frozenset({("output", "observables")})
 BEFORE_KEY = {("numerics", "static_init"): "pixel"}
 
 #: The keys a resume may change (the one list; every message and check is derived from it).
-RESUMABLE = ({("time", "t_end"), ("time", "progress_every"), ("numerics", "threads")}
+RESUMABLE = ({("time", "t_end"), ("time", "progress_every"), ("numerics", "threads"),
+              ("time", "settle_err"), ("time", "settle_after"), ("time", "settle_every")}
              | {("output", k) for k in SECTIONS["output"]})
 RESUMABLE_KEYS = frozenset(f"{s}.{k}" for s, k in RESUMABLE)
 RESUMABLE_TEXT = ", ".join(sorted(k for k in RESUMABLE_KEYS if not k.startswith("output.")))
 RESUMABLE_TEXT += " and output.*"
+
+
+#: The keys a resume onto another grid of the same box changes (``phagompi resume DIR --set
+#: grid.dx=... --set 'grid.n=[...]'``): the state is resampled spectrally.
+REGRID = frozenset({("grid", "n"), ("grid", "dx")})
+
+
+def box_of(scene):
+    """The box of a scene, grid.n * grid.dx per axis, micron."""
+    n, dx = scene["grid"]["n"], float(scene["grid"]["dx"])
+    return [k * dx for k in (n if isinstance(n, (list, tuple)) else [n] * 3)]
+
+
+def same_box(a, b):
+    """True when the scenes' boxes agree to 1e-9 relative on every axis."""
+    return all(math.isclose(x, y, rel_tol=1e-9) for x, y in zip(box_of(a), box_of(b)))
 
 
 def first_difference(a, b, ignore=RESUMABLE, unplaced=False):

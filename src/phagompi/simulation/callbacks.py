@@ -7,7 +7,8 @@
 * :class:`FiniteCheck`: stops every rank with :class:`~phagompi.simulation.loop.Unstable`
   when a field is non-finite on any rank (one reduction).
 * :func:`add_standard_callbacks` attaches the finite check (every step), the observables
-  (every ``output_every``, at t = 0 and at t_end) with the rho-range check, and the presentation
+  (every ``output_every``, at t = 0 and at t_end) with the rho-range check, the resolution
+  monitor on the same rows (:mod:`phagompi.simulation.monitor`), and the presentation
   of particles at their appear times; :func:`standard_simulation` builds a Simulation with them.
 """
 
@@ -23,6 +24,7 @@ from mpi4py import MPI
 from phagompi.physics.observables import rho_out_of_range
 from phagompi.setup.presentation import appear_times, present_particles
 from phagompi.simulation.loop import Simulation
+from phagompi.simulation.monitor import TAIL_THRESHOLD, ResolutionMonitor
 from phagompi.simulation.schedules import Schedule
 
 
@@ -45,14 +47,21 @@ class CSVWriter:
             else:
                 with open(path, newline="") as f:
                     lines = f.read().splitlines(keepends=True)
-                if not lines or lines[0].rstrip("\r\n").split(",") != list(columns):
+                head = lines[0].rstrip("\r\n").split(",") if lines else []
+                if not head or not set(head) <= set(columns):
                     raise ValueError(f"{path}: its columns do not match this run; cannot append")
                 if len(lines) - 1 < keep_rows:
                     raise ValueError(f"{path}: holds {len(lines) - 1} rows, the checkpoint "
                                      f"expects {keep_rows}; cannot append without losing rows")
+                kept = lines[: keep_rows + 1]
+                if head != list(columns):
+                    # a run written before a column was added: its rows get nan there
+                    old = list(csv.DictReader(kept))
+                    kept = [",".join(columns) + "\n"] + [
+                        ",".join(r.get(c) or "nan" for c in columns) + "\n" for r in old]
                 tmp = str(path) + ".tmp"
                 with open(tmp, "w", newline="") as f:
-                    f.writelines(lines[: keep_rows + 1])
+                    f.writelines(kept)
                 os.replace(tmp, path)
                 self._f = open(path, "a", newline="")
                 self._w = csv.writer(self._f)
@@ -100,7 +109,8 @@ class ObservablesOutput:
         for check in self.checks:
             bad = check(row)
             if bad is not None:
-                raise sim.unstable(*bad)
+                where = locate_rho(sim) if bad[0] == "rho" else ""
+                raise sim.unstable(bad[0], bad[1] + where)
 
     def latest(self, sim):
         """The row of the current step (computed once per step, whoever asks first)."""
@@ -146,6 +156,27 @@ class FiniteCheck:
 RANGE_EVERY = 50
 
 
+def extreme_point(grid, u, centre=0.5):
+    """`` at (x, y, z) um (rho = 4.35)``: where |u - centre| is largest over the box (its
+    coordinates on the physical layout), found with one gather of a value and a point per rank;
+    for the stop message only."""
+    xp = grid.xp
+    dev = xp.abs(u - centre)
+    i = int(xp.argmax(dev))
+    idx = numpy.unravel_index(i, dev.shape)
+    lay = grid.physical
+    point = tuple((lay.offset[a] + int(idx[a])) * lay.dx[a] for a in range(3))
+    value = float(u[idx])
+    best = max(grid.comm.allgather((abs(value - centre), point, value)))
+    _, (x, y, z), v = best
+    return f" at ({x:.4g}, {y:.4g}, {z:.4g}) um (value {v:.4g})"
+
+
+def locate_rho(sim):
+    """Where rho is furthest from 1/2 now (a stop message's "where")."""
+    return extreme_point(sim.grid, sim.grid.backward(sim.problem.state[0]))
+
+
 class RangeCheck:
     """Action: rho's range (:func:`rho_out_of_range`) after a step, between the observables
     rows: an adaptive step that collapses while rho blows up locally reaches no row (measured,
@@ -157,7 +188,7 @@ class RangeCheck:
         rho = g.backward(sim.problem.state[0])
         bad = rho_out_of_range({"rho_min": g.min(rho), "rho_max": g.max(rho)})
         if bad is not None:
-            raise sim.unstable(*bad)
+            raise sim.unstable(bad[0], bad[1] + extreme_point(g, rho))
 
 
 def add_standard_callbacks(sim, output_every, observables=None, writers=(), rows_kept=0):
@@ -176,6 +207,12 @@ def add_standard_callbacks(sim, output_every, observables=None, writers=(), rows
         output = ObservablesOutput(observables, writers, [rho_out_of_range], rows_kept)
         sim.add_callback(Schedule.time(output_every, key="time.output_every"), output,
                          name="observables", initial=True, final=True)
+        threshold = (getattr(problem, "scene", None) or {}).get("output", {}).get(
+            "tail_threshold", TAIL_THRESHOLD)
+        monitor = ResolutionMonitor(output, threshold, sim.log)
+        sim.add_callback(Schedule.time(output_every, key="time.output_every"), monitor,
+                         name="resolution monitor", initial=True, final=True)
+        sim.diagnosis = monitor.diagnose
     if problem.pending:
         sim.add_callback(Schedule.times(appear_times(problem), key="particles.appear_time"),
                          present, name="particle presentation", callsite="before_step")

@@ -30,7 +30,7 @@ the run.  A signal (``signals``, see :mod:`phagompi.simulation.signals`) and the
 schedules are decided collectively after each step, in one reduction, so that no rank leaves
 the loop alone; after a signal the loop fires the on-signal callbacks and raises
 :class:`Interrupted`.  An action may raise :class:`Unstable` (``sim.unstable(field, what)``
-writes the message) or call :meth:`Simulation.stop`.  At the end (normal, interrupted or
+writes the message, with the diagnosis of :attr:`Simulation.diagnosis` where one is set) or call :meth:`Simulation.stop`.  At the end (normal, interrupted or
 unstable) every action with a ``close()`` method is closed.
 """
 
@@ -96,9 +96,12 @@ class Simulation:
         self.rejections = 0
         self.trigger = None
         self.final = False
+        #: the stop diagnosis: a callable ``(sim, field) -> str`` or None (see :meth:`unstable`)
+        self.diagnosis = None
         self.wall_start = self.step_start = None
         self._callbacks = []
         self._running = False
+        self._stop_final = False
 
     # ------------------------------------------------------------------ building
     def add_callback(self, schedule, action, name=None, *, callsite="after_step", initial=False,
@@ -120,23 +123,31 @@ class Simulation:
                 return cb.action
         raise KeyError(name)
 
-    def stop(self):
-        """End the run after the callbacks of the current step."""
+    def stop(self, final=False):
+        """End the run after the callbacks of the current step; with ``final`` this step is the
+        run's last as t_end's would be: the callbacks attached with ``final=True`` that did not
+        run at it then run (their trigger ``"end of run"``), and ``final`` reads True."""
         self._running = False
+        self._stop_final = bool(final)
 
     def unstable(self, field, what):
-        """The :class:`Unstable` error for ``field``, with the advice for this integrator: a
-        smaller step, and how to tell the step's limit from the model's own blow-up (issue 22:
-        the alpha 8, r_p 3 run stops at about the same model time at time.tol 1e-4 and 1e-5)."""
+        """The :class:`Unstable` error for ``field`` (``what``: what is wrong, and where), with
+        the advice of :attr:`diagnosis` where the run has one (a callable ``(sim, field) ->
+        str``: the resolution monitor's), else the step's advice and the rule that tells the
+        grid's and the step's limits from the model's own blow-up."""
         head = f"unstable at t = {self.t:g} s (step {self.step}): {field}: {what}; "
-        same = "; a stop at the same model time again is the model's blow-up, not the step's"
+        if self.diagnosis is not None:
+            return Unstable(head + self.diagnosis(self, field))
+        return Unstable(head + self.step_advice() + "; a stop is the model's only when a grid "
+                        "at least 1.5x finer per axis stops at the same model time")
+
+    def step_advice(self):
+        """``lower time.tol (now 1e-4), try time.tol = 1e-5`` (or time.dt for a fixed step)."""
         if self.adaptive:
             tol = self.integrator.tol
-            return Unstable(head + f"lower time.tol (now {tol:g}), try time.tol = {tol / 10:g}"
-                            + same)
+            return f"lower time.tol (now {tol:g}), try time.tol = {tol / 10:g}"
         dt = self.integrator.dt
-        return Unstable(head + f"time.dt = {dt:g} may be too large, try time.dt = {dt / 4:g}"
-                        + same)
+        return f"time.dt = {dt:g} may be too large, try time.dt = {dt / 4:g}"
 
     # ------------------------------------------------------------------ running
     def done(self):
@@ -163,6 +174,10 @@ class Simulation:
                 ran = self._fire([(cb, cb.name if on else "end of run") for cb in self._after()
                                   for on in [cb.schedule is not None and cb.schedule.due(self)]
                                   if on or (self.final and cb.final)])
+                if not self._running and self._stop_final and not self.final:
+                    self.final = True        # stopped for good here: this step ends the run
+                    ran = self._fire([(cb, "end of run") for cb in self._after() if cb.final],
+                                     skip=ran)
                 if signal_seen:
                     why = "signal " + self.signals.name(signal_seen)
                     self._fire([(cb, why) for cb in self._after() if cb.on_signal], skip=ran)
@@ -242,8 +257,8 @@ class Simulation:
             self.record(f"rejected step at t = {self.t:.6g} s: dt = {dt:.3g} s, error {err:.3g} "
                      f"> time.tol; retrying with dt = {integ.dt_next:.3g} s")
             if integ.dt_next < integ.dt_min:
-                raise Unstable(f"adaptive step at t = {self.t:g} s fell below time.dt_min = "
-                               f"{integ.dt_min:g} s (error {err:.3g}); the model is too stiff here")
+                raise self.unstable("the step", f"the adaptive step fell below time.dt_min = "
+                                    f"{integ.dt_min:g} s (error {err:.3g})")
         pr.state = new
         self.step += 1
         self.t = t_event if abs(self.t + dt - t_event) <= self.eps else self.t + dt

@@ -1,0 +1,94 @@
+"""The resolution monitor's calibration table and plot (docs/convergence.md, "The resolution
+monitor"): for each study of benchmarks/tail_calibration.sh, each grid's worst spectral tail
+over its run (the maximum of the tail_* columns of its observables.csv) beside the space error
+of A that `phagompi converge` measured for it (its converge.csv: the Richardson estimate or the
+geometric bound where the command gives one, else the difference to the finest grid).
+
+    .venv/bin/python benchmarks/tail_calibration.py OUT [PLOT.png]
+"""
+
+import csv
+import math
+import sys
+from pathlib import Path
+
+from phagompi.io.rundir import observables_arrays
+
+
+def worst_tail(run):
+    cols = observables_arrays(run)
+    best = (0.0, "-", math.nan)
+    for k, v in cols.items():
+        if k.startswith("tail_"):
+            for t, x in zip(cols["t"], v):
+                if math.isfinite(x) and x > best[0]:
+                    best = (float(x), k[5:], float(t))
+    return best, float(cols["t"][-1])
+
+
+def num(text):
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def rows_of(study):
+    """(label, dx, n, tail, field, t_tail, t_end, error, kind) per grid of a study directory, or
+    of a lone run directory (its error unknown)."""
+    study = Path(study)
+    out = []
+    table = study / "converge.csv"
+    if table.exists():
+        with open(table, newline="") as f:
+            for r in csv.DictReader(f):
+                if r["quantity"] != "A":
+                    continue
+                dx = num(r["dx"])
+                run = next(p for p in study.iterdir() if p.is_dir() and p.name.startswith("dx")
+                           and math.isclose(float(p.name[2:]), dx, rel_tol=1e-6))
+                (tail, field, tt), t_end = worst_tail(run)
+                for key, kind in (("est_err_max", "Richardson"), ("geometric_bound", "bound"),
+                                  ("max_diff_to_finest", "to finest")):
+                    err = num(r.get(key))
+                    if math.isfinite(err):
+                        break
+                else:
+                    err, kind = math.nan, "finest"
+                out.append((study.name, dx, r["n"], tail, field, tt, t_end, err, kind))
+    elif (study / "observables.csv").exists():
+        (tail, field, tt), t_end = worst_tail(study)
+        status = (study / "run.status").read_text().strip()
+        out.append((study.name, math.nan, "-", tail, field, tt, t_end, math.nan, status))
+    return out
+
+
+def main(root, plot=None):
+    rows = []
+    for study in sorted(Path(root).iterdir()):
+        if study.is_dir():
+            rows += rows_of(study)
+    print("| study | dx | grid | worst tail (field, t) | run to | space error of A (kind) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for label, dx, n, tail, field, tt, t_end, err, kind in rows:
+        print(f"| {label} | {dx:.4g} | {n} | {tail:.2e} ({field}, {tt:g} s) | {t_end:g} s | "
+              f"{err:.2e} ({kind}) |")
+    if plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(figsize=(6, 4.2))
+        for label in dict.fromkeys(r[0] for r in rows):
+            pts = [(r[3], r[7]) for r in rows if r[0] == label and math.isfinite(r[7]) and r[7] > 0]
+            if pts:
+                ax.loglog(*zip(*pts), "o-", label=label)
+        ax.axhline(1e-3, color="k", lw=0.8, ls="--")
+        ax.set_xlabel("worst spectral tail over the run (energy above 2/3 Nyquist)")
+        ax.set_ylabel("space error of A")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(plot, dpi=110)
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:3])
