@@ -46,9 +46,10 @@ def test_quick_study_orders_tolerance_and_outputs(tmp_path):
 
 def test_a_scene_with_an_adaptive_reference(tmp_path):
     # the sphere section's kind of reference (``ref_tol``), on the demo's first 0.4 s: the case
-    # at the reference's own scheme and tol is the same run (error exactly 0), another is not
+    # at the reference's own scheme and tol is the same run (error exactly 0), another is not;
+    # A_full given (the demo's, smooth fields), a normalisation common to every case
     cfg = dict(scene="demo", over=wp._demo_grid(40), t_end=0.4, output_every=0.2, ref_tol=1e-3,
-               A_full=76.4476, cases=wp._cases(paper=[], etdrk2=[0.1], adaptive=[1e-3]))
+               A_full=76.1872, cases=wp._cases(paper=[], etdrk2=[0.1], adaptive=[1e-3]))
     res = {"ranks": 1, "scenes": {"demo": wp.study_scene(cfg, lambda *a: None, MPI.COMM_WORLD)}}
     g = res["scenes"]["demo"]
     by = {(wp._label(c), wp._value(c)): c for c in g["cases"]}
