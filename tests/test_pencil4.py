@@ -42,10 +42,11 @@ def test_four_ranks_as_a_2x2_pencil_agree_with_one_rank(tmp_path_factory):
     one = list(csv.DictReader(open(base / "one" / "observables.csv")))
     assert len(four) == len(one) == 3
     for a, b in zip(four, one):
-        for key in ("t", "P", "volume", "rho_min", "rho_max", "overlap"):
+        for key in ("t", "P", "volume", "rho_min", "rho_max", "overlap", "tail_rho", "tail_p"):
             x, y = float(a[key]), float(b[key])
             assert abs(x - y) <= 1e-10 * max(1.0, abs(y)), (a["t"], key, x, y)
     assert float(four[-1]["overlap"]) > 0 and float(four[-1]["P"]) > 0
+    assert float(four[-1]["tail_p"]) > 0 and float(four[-1]["tail_rho"]) > 0   # compared, not 0
 
 
 @pytest.mark.mpi4

@@ -335,3 +335,42 @@ def test_nan_samples_are_dropped_and_t_half_interpolates():
     assert final_engulfment([], [])[2] == "too_short"
     assert t_half([0, 1, 2], [0.2, 0.4, 0.6]) == pytest.approx(1.5)
     assert t_half([0, 1], [0.1, 0.2]) is None
+
+
+def test_a_committed_table_takes_each_finished_case_and_a_fresh_sweep_skips_them(tmp_path, capsys):
+    """--table: each finished case's row goes into the table as it ends; a sweep into a new OUT
+    (another machine) runs none of them and its summary has their rows."""
+    path = write_sweep(tmp_path, {"time.dt": "[0.25, 0.05]"},
+                       **{"time.t_end": 1.5, "numerics.constraint": "explicit"})
+    table = tmp_path / "table.csv"
+    assert main(["sweep", str(path), "--out", str(tmp_path / "a"), "--table", str(table)]) == 1
+    with open(table, newline="") as f:
+        kept = list(csv.DictReader(f))
+    assert [r["status"] for r in kept] == ["unstable", "done"]
+    assert [r["case"] for r in kept] == [r["case"] for r in summary(tmp_path / "a")]
+    assert kept[1]["dx"] == "1" and kept[1]["n"] == "[32, 32, 32]" and float(kept[1]["worst_tail"]) > 0
+    capsys.readouterr()
+    assert main(["sweep", str(path), "--out", str(tmp_path / "b"), "--table", str(table)]) == 1
+    assert "0 to run, 2 skipped" in capsys.readouterr().out
+    assert not (tmp_path / "b" / "cases").exists()
+    assert summary(tmp_path / "b") == summary(tmp_path / "a")
+    # --retry-failed runs the unstable row again, not the done one
+    assert main(["sweep", str(path), "--out", str(tmp_path / "c"), "--table", str(table),
+                 "--retry-failed"]) == 1
+    assert "1 to run, 1 skipped" in capsys.readouterr().out
+
+
+def test_refine_moves_a_flagged_case_onto_the_finer_grid_of_its_box(tmp_path, capsys):
+    """A threshold no grid meets: --refine 1 moves the case once onto the 1.5x grid (from its
+    checkpoint before the warning, here none: from t = 0), and says so in its log."""
+    path = write_sweep(tmp_path, {"time.dt": "[0.05]"},
+                       **{"output.tail_threshold": 1e-12, "grid.n": 16, "grid.dx": 2.0,
+                          "cell.center": [16.0, 16.0, 13.0]})
+    out = tmp_path / "o"
+    assert main(["sweep", str(path), "--out", str(out), "--refine", "1"]) == 0
+    row = summary(out)[0]
+    assert row["status"] == "done" and row["n"] == "[24, 24, 24]"
+    assert float(row["dx"]) == pytest.approx(32 / 24)
+    log = (out / row["dir"] / "run.log").read_text()
+    assert "refined onto dx 1.33333 from t = 0" in log
+    assert "[sweep] c000-time.dt=0.05: spectral tail" in capsys.readouterr().out

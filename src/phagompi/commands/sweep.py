@@ -26,7 +26,7 @@ def cmd_sweep(args):
     if args.refine < 0:
         raise SweepError(f"--refine {args.refine}: must be >= 0")
     return run_sweep(sweep, comm, group_size=args.group_size, retry_failed=args.retry_failed,
-                     case=args.case, refine=args.refine)
+                     case=args.case, refine=args.refine, table=args.table)
 
 
 def add_parser(sub):
@@ -53,5 +53,8 @@ def add_parser(sub):
                    help="up to K times, move a case whose resolution monitor warns (or that stops "
                         "unstable) onto the 1.5x finer grid of its box, from its last checkpoint "
                         "before the warning (default 0: off)")
+    s.add_argument("--table", default=None, metavar="CSV",
+                   help="a committed table of finished cases (summary.csv's columns): its rows "
+                        "are skipped, and each case's row goes into it when the case finishes")
     s.set_defaults(func=cmd_sweep)
     return s

@@ -9,6 +9,7 @@ time) and ``OUT/summary.csv`` (one row per case: the case id, the varied keys, t
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
 import os
 from pathlib import Path
@@ -20,7 +21,9 @@ from phagompi.io.rundir import RunDirectory
 STATUSES = ("done", "failed", "unstable", "interrupted", "running", "pending")
 #: The columns of summary.csv after the case id and the varied keys.
 SUMMARY_TAIL = ["status", "t_end", "A_final", "A_inf", "A_inf_err", "A_inf_flag", "t_half",
-                "P_max", "t_P_max", "wall_s", "dir", "message"]
+                "P_max", "t_P_max", "dx", "n", "worst_tail", "wall_s", "dir", "message"]
+#: The statuses of a finished case: what a committed table keeps and a later sweep skips.
+FINISHED = ("done", "unstable")
 
 
 def write_atomic(path, text):
@@ -118,6 +121,40 @@ class SweepDirectory:
     def write_summary(self, rows, varied):
         """Rewrite summary.csv (atomically) from rows {column: text}."""
         write_csv_atomic(self.summary_path, rows, ["case", *varied, *SUMMARY_TAIL])
+
+    @staticmethod
+    def read_table(path):
+        """{case id: row} of a committed table (a summary.csv-shaped file kept elsewhere, e.g.
+        in the repository); {} when the file does not exist."""
+        path = Path(path)
+        if not path.is_file():
+            return {}
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            if "case" not in (reader.fieldnames or []) or "status" not in reader.fieldnames:
+                raise InputError(f"{path}: needs the columns case ... status (a sweep table)")
+            return {r["case"]: r for r in reader}
+
+    @classmethod
+    def merge_table(cls, path, rows, order, varied):
+        """Put the finished ``rows`` (status in FINISHED) into the table at ``path``, replacing a
+        case's earlier row, in the sweep's case ``order`` (atomically); returns the count."""
+        lock = Path(path).with_name(f".{Path(path).name}.lock")
+        with open(lock, "w") as held:
+            fcntl.flock(held, fcntl.LOCK_EX)        # two groups' leaders may merge at once
+            return cls._merge(path, rows, order, varied)
+
+    @classmethod
+    def _merge(cls, path, rows, order, varied):
+        table = cls.read_table(path)
+        new = [r for r in rows if r["status"] in FINISHED]
+        for r in new:
+            table[r["case"]] = r
+        rank = {cid: i for i, cid in enumerate(order)}
+        out = sorted(table.values(), key=lambda r: rank.get(r["case"], len(rank)))
+        columns = ["case", *varied, *SUMMARY_TAIL]
+        write_csv_atomic(path, [{c: r.get(c, "") for c in columns} for r in out], columns)
+        return len(new)
 
     @classmethod
     def holds_summary(cls, path):

@@ -38,8 +38,14 @@ def case_dir(sweep, case):
     return SweepDirectory(sweep.out).case(case.id)
 
 
-def plan(sweep, case, retry_failed=False):
-    """What to do with a case: run, resume, skip-done, skip-failed."""
+def plan(sweep, case, retry_failed=False, table=None):
+    """What to do with a case: run, resume, skip-done, skip-failed, or skip-table (a finished
+    row of the committed ``table``, {case id: row}: done, or unstable without
+    ``retry_failed``)."""
+    row = (table or {}).get(case.id)
+    if row is not None and (row["status"] == "done" or
+                            (row["status"] == "unstable" and not retry_failed)):
+        return "skip-table"
     try:
         return _plan(sweep, case, retry_failed)
     except ValueError:
@@ -93,7 +99,16 @@ def summary_row(sweep, case):
     info = d.info()
     row = {"case": case.id, **{k: _cell(v) for k, v in case.params.items()}}
     row.update({k: "" for k in ("t_end", "A_final", "A_inf", "A_inf_err", "A_inf_flag",
-                                "t_half", "P_max", "t_P_max", "wall_s")})
+                                "t_half", "P_max", "t_P_max", "dx", "n", "worst_tail",
+                                "wall_s")})
+    try:
+        grid = d.read_scene()["grid"]
+        row["dx"], row["n"] = f"{float(grid['dx']):.6g}", toml_value(grid["n"])
+    except (ValueError, OSError, KeyError):
+        pass
+    res = d.resolution()
+    if "worst_tail" in res:
+        row["worst_tail"] = f"{res['worst_tail']:.3g}"
     row["status"] = status
     row["dir"] = sd.case_relative(case.id)
     t, A, P = _columns(d)
@@ -126,9 +141,14 @@ def _cell(v):
     return toml_value(v) if isinstance(v, (bool, list)) else str(v)
 
 
-def write_summary(sweep):
-    """Rewrite OUT/summary.csv from the case directories (atomically); returns the rows."""
+def write_summary(sweep, table=None):
+    """Rewrite OUT/summary.csv from the case directories (atomically); returns the rows.  A
+    case with nothing in OUT but a row in the committed ``table`` ({case id: row}) has that
+    row."""
     rows = [summary_row(sweep, c) for c in sweep.cases]
+    for i, c in enumerate(sweep.cases):
+        if table and c.id in table and rows[i]["status"] == "pending":
+            rows[i] = {k: table[c.id].get(k, "") for k in rows[i]}
     SweepDirectory(sweep.out).write_summary(rows, sweep.vary)
     return rows
 
@@ -273,9 +293,12 @@ def run_case(sweep, case, action, comm, group=0, refine=0):
     return status
 
 
-def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None, refine=0):
+def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None, refine=0,
+              table=None):
     """``phagompi sweep``: run the cases (all, or only index ``case``); returns the exit status.
-    ``refine``: see :func:`run_case`."""
+    ``refine``: see :func:`run_case`.  ``table``: a committed table (a CSV path, e.g. in the
+    repository): its finished rows are skipped, and each case's row goes into it as the case
+    finishes."""
     comm = MPI.COMM_WORLD if comm is None else comm
     size, rank = comm.Get_size(), comm.Get_rank()
     n = len(sweep.cases)
@@ -287,7 +310,9 @@ def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None, ref
     try:
         prepare(sweep, comm)
         indices = [case] if case is not None else list(range(n))
-        actions = comm.bcast([plan(sweep, sweep.cases[i], retry_failed) for i in indices]
+        kept = comm.bcast(SweepDirectory.read_table(table) if table and rank == 0 else None,
+                          root=0) or {}
+        actions = comm.bcast([plan(sweep, sweep.cases[i], retry_failed, kept) for i in indices]
                              if rank == 0 else None, root=0)
         todo = [i for i, a in zip(indices, actions) if not a.startswith("skip")]
         action_of = dict(zip(indices, actions))
@@ -305,7 +330,7 @@ def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None, ref
         stopped = 0
         if group_comm != MPI.COMM_NULL:
             stopped = _run_group(sweep, todo[color::groups], action_of, group_comm, color, flag,
-                                 refine)
+                                 refine, table)
             group_comm.Free()
         _wait(comm)                        # a group that finished early sleeps, not spins
     finally:
@@ -313,7 +338,7 @@ def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None, ref
     stopped = comm.allreduce(stopped, op=MPI.MAX)
     result = None
     if rank == 0:
-        rows = write_summary(sweep)
+        rows = write_summary(sweep, kept)
         counts = _report(sweep, [rows[i] for i in indices])
         if stopped or counts["interrupted"] or counts["running"]:
             result = EXIT_INTERRUPTED
@@ -324,7 +349,7 @@ def run_sweep(sweep, comm=None, group_size=1, retry_failed=False, case=None, ref
     return comm.bcast(result, root=0)
 
 
-def _run_group(sweep, mine, action_of, comm, color, flag, refine=0):
+def _run_group(sweep, mine, action_of, comm, color, flag, refine=0, table=None):
     """One group's cases in turn; returns 1 if a signal stopped it."""
     for k, i in enumerate(mine):
         if comm.allreduce(flag.seen(), op=MPI.MAX):
@@ -337,6 +362,8 @@ def _run_group(sweep, mine, action_of, comm, color, flag, refine=0):
         status = run_case(sweep, c, action_of[i], comm, group=color, refine=refine)
         if comm.Get_rank() == 0:
             row = write_summary(sweep)[i]
+            if table:
+                SweepDirectory.merge_table(table, [row], [c.id for c in sweep.cases], sweep.vary)
             print(f"[sweep] group {color}: case {c.id}: {status}, A_final {row['A_final'] or '-'}, "
                   f"A_inf {row['A_inf'] or '-'} ({row['A_inf_flag'] or '-'}), {row['wall_s']} s",
                   flush=True)
