@@ -205,9 +205,9 @@ fftw_single=yes; fftw_link fftw3f || fftw_single="no (libfftw3f missing: float32
 [ -z "${FFTW_LIBRARY_DIR:-}" ] || export FFTW_LIBRARY_DIR
 
 # ---- Python -----------------------------------------------------------------------------------
-command -v "$PYTHON" >/dev/null || die "no $PYTHON: load your site's Python module (3.10 or newer) or set PYTHON=/path/to/python3"
-"$PYTHON" -c 'import sys, venv; sys.exit(sys.version_info < (3, 10))' 2>/dev/null ||
-    die "$PYTHON is older than 3.10 or lacks venv: load a newer Python module or set PYTHON=/path/to/python3"
+command -v "$PYTHON" >/dev/null || die "no $PYTHON: load your site's Python module (3.11 or newer) or set PYTHON=/path/to/python3"
+"$PYTHON" -c 'import sys, venv; sys.exit(sys.version_info < (3, 11))' 2>/dev/null ||
+    die "$PYTHON is older than 3.11 (pyproject.toml: requires-python >= 3.11) or lacks venv: load a newer Python module or set PYTHON=/path/to/python3"
 [ -f "$("$PYTHON" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')/Python.h" ] ||
     die "$PYTHON has no Python.h (headers needed to build mpi4py and h5py): load a Python module with headers or install python3-dev"
 

@@ -114,14 +114,27 @@ def cmd_bench_wp(args):
     return 0
 
 
-def cmd_scenes(args):
-    import tomllib
+def scene_rows():
+    """One row per built-in scene: name, grid, dx, t_end, scheme and description, as resolved
+    (the schema's defaults filled in)."""
+    from phagompi.setup.scene import builtin_names, load_scene
 
-    from phagompi.setup.scene import builtin_names, builtin_text
-
+    rows = []
     for name in builtin_names():
-        desc = tomllib.loads(builtin_text(name)).get("description", "")
-        print0(f"{name:16s} {desc}")
+        s = load_scene(name)
+        n = s["grid"]["n"]
+        grid = f"{n[0]}^3" if len(set(n)) == 1 else "x".join(str(v) for v in n)
+        rows.append((name, grid, f"{s['grid']['dx']:g}", f"{s['time']['t_end']:g}",
+                     s["time"]["scheme"], s["description"]))
+    return rows
+
+
+def cmd_scenes(args):
+    print0(f"{'scene':16s} {'grid':>7s} {'dx um':>6s} {'t_end s':>7s} {'scheme':9s} description")
+    for name, grid, dx, t_end, scheme, desc in scene_rows():
+        print0(f"{name:16s} {grid:>7s} {dx:>6s} {t_end:>7s} {scheme:9s} {desc}")
+    print0("the box is n x dx; a 256^3 scene on a smaller grid of the same box: "
+           "--set 'grid.n=[128,128,128]' --set grid.dx=0.8")
     return 0
 
 
@@ -145,7 +158,7 @@ def _sets(args):
 def cmd_inspect(args):
     from phagompi.io.inspect import describe_file
 
-    print0(describe_file(args.file))
+    print0("\n".join(describe_file(f) for f in args.files))
     return 0
 
 
@@ -153,7 +166,7 @@ def cmd_inspect(args):
 #: to read, ``dir`` a directory to read, ``out`` a directory to write (made where missing).
 #: Scene, sweep and reduced-scene files are checked where they are read (setup/scene.py).
 PATHS = {"run": (("out", "out"),), "resume": (("directory", "dir"), ("checkpoint", "file")),
-         "inspect": (("file", "file"),),
+         "inspect": (("files", "file"),),
          "plot": (("dirs", "dir"), ("reference", "dir"), ("out", "out")),
          "sweep": (("out", "out"),), "reduced": (("out", "out"),), "reduced-vs-3d": (("out", "out"),)}
 
@@ -275,11 +288,12 @@ def build_parser():
     rs.add_argument("--threads", type=int, default=None, metavar="T", help=THREADS_HELP)
     rs.set_defaults(func=cmd_resume)
 
-    ins = sub.add_parser("inspect", help="what a checkpoint or snapshot file holds")
-    ins.add_argument("file")
+    ins = sub.add_parser("inspect", help="what checkpoint or snapshot files hold")
+    ins.add_argument("files", nargs="+", metavar="FILE",
+                     help="one or more checkpoint or snapshot files, e.g. OUT/checkpoints/ckpt_*.h5")
     ins.set_defaults(func=cmd_inspect)
 
-    sc = sub.add_parser("scenes", help="list the built-in scenes")
+    sc = sub.add_parser("scenes", help="list the built-in scenes: grid, dx, t_end, scheme")
     sc.set_defaults(func=cmd_scenes)
     for command in (plot, reduced, sweep, converge):
         command.add_parser(sub)
