@@ -1,18 +1,42 @@
 """The resolution monitor's calibration table and plot (docs/convergence.md, "The resolution
 monitor"): for each study of benchmarks/tail_calibration.sh, each grid's worst spectral tail
 over its run (the maximum of the tail_* columns of its observables.csv) beside the space error
-of A that `phagompi converge` measured for it (its converge.csv: the Richardson estimate or the
-geometric bound where the command gives one, else the difference to the finest grid).
+of A that `phagompi converge` measured for it (its converge.csv: the geometric bound where the
+command gives one (spectral convergence), else the Richardson estimate, else the difference to
+the finest grid).  A study
+without a reference measured the overlap: its errors are divided by the A_full of the study's
+scene on its coarsest grid (computed here through the reference cache), the error of A at a
+fixed A_full.
 
     .venv/bin/python benchmarks/tail_calibration.py OUT [PLOT.png]
 """
 
 import csv
+import json
 import math
 import sys
+import tomllib
 from pathlib import Path
 
+from mpi4py import MPI
+
 from phagompi.io.rundir import observables_arrays
+from phagompi.runs.reference import a_full
+from phagompi.setup.scene import load_scene
+
+
+def study_a_full(study):
+    """None for a study with a reference (its A is normalised already), else the A_full of
+    its scene on its coarsest grid."""
+    definition = json.loads((Path(study) / "converge.json").read_text())
+    raw = tomllib.loads(definition["scene"])
+    if raw["numerics"]["reference"] != "none":
+        return None
+    dx, n = definition["spacings"][0]
+    raw["numerics"]["reference"] = "auto"
+    raw["grid"] = {"n": n, "dx": dx}
+    scene = load_scene(raw)
+    return a_full(scene, 0, MPI.COMM_SELF, log=print)["A_full"]
 
 
 def worst_tail(run):
@@ -40,6 +64,7 @@ def rows_of(study):
     out = []
     table = study / "converge.csv"
     if table.exists():
+        full = study_a_full(study)
         with open(table, newline="") as f:
             for r in csv.DictReader(f):
                 if r["quantity"] != "A":
@@ -48,13 +73,15 @@ def rows_of(study):
                 run = next(p for p in study.iterdir() if p.is_dir() and p.name.startswith("dx")
                            and math.isclose(float(p.name[2:]), dx, rel_tol=1e-6))
                 (tail, field, tt), t_end = worst_tail(run)
-                for key, kind in (("est_err_max", "Richardson"), ("geometric_bound", "bound"),
+                for key, kind in (("geometric_bound", "bound"), ("est_err_max", "Richardson"),
                                   ("max_diff_to_finest", "to finest")):
                     err = num(r.get(key))
                     if math.isfinite(err):
                         break
                 else:
                     err, kind = math.nan, "finest"
+                if full is not None:
+                    err, kind = err / full, f"{kind}, overlap / A_full {full:.5g}"
                 out.append((study.name, dx, r["n"], tail, field, tt, t_end, err, kind))
     elif (study / "observables.csv").exists():
         (tail, field, tt), t_end = worst_tail(study)

@@ -7,7 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from phagompi.core.grid import Grid, refined
+from phagompi.core.grid import Grid
+from phagompi.core.resolution import refined, spectral_tails
 from phagompi.core.timesteppers import make_integrator
 from phagompi.runs.outputs import SettledStop
 from phagompi.simulation.loop import Simulation
@@ -33,12 +34,12 @@ def test_the_tail_is_the_energy_fraction_above_two_thirds_of_nyquist_on_every_ax
         ([(1, 4, 0.5, 0.0), (1, 5, 0.5, 1.0), (2, 4, 1.0, 0.0)], 0.25 / 1.5),
         ([(0, 4, 1.0, 0.0), (1, 2, 1.0, 0.0), (2, 4, 1.0, 0.0)], 0.0),    # all inside the band
     ]
-    tails = g.spectral_tails([[g.forward(waves(g, terms, mean=0.5))] for terms, _ in cases])
+    tails = spectral_tails(g, [[g.forward(waves(g, terms, mean=0.5))] for terms, _ in cases])
     for tail, (_, want) in zip(tails, cases):
         assert tail == pytest.approx(want, rel=1e-12, abs=1e-15)
     # a vector: the components' energies add; a constant field has no fluctuation: 0
     u, v = (g.forward(waves(g, t)) for t in ([(0, 1, 1.0, 0)], [(0, 5, 1.0, 0)]))
-    assert g.spectral_tails([[u, v], [g.forward(0.3 + g.zeros())]]) == pytest.approx([0.5, 0.0])
+    assert spectral_tails(g, [[u, v], [g.forward(0.3 + g.zeros())]]) == pytest.approx([0.5, 0.0])
 
 
 def test_the_refined_grid_keeps_the_box_and_is_at_least_the_factor_finer():
@@ -88,7 +89,7 @@ def test_the_monitor_keeps_the_worst_tail_and_warns_once():
         mon(sim)
     assert len(warned) == 1 and "under-resolves p at t = 1 s" in warned[0]
     assert mon.worst == (8e-3, "p", 2.0)
-    assert "ABOVE the threshold" in mon.summary()
+    assert "ABOVE the threshold" in mon.summary() and "estimated at most 2.0e-03" in mon.summary()
     mon.seed([{"t": -1.0, "tail_rho": 0.5, "tail_p": math.nan}])     # a resume's earlier rows
     assert mon.worst == (0.5, "rho", -1.0)
 

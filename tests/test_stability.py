@@ -68,8 +68,8 @@ def test_hard_case(case):
 
 def test_stiff_volume_constraint_blows_up_at_a_large_fixed_dt_with_a_clear_message():
     """The explicit constraint (the old scheme) at mu 1: 4 pi r_c^2 sqrt(2 D_rho) mu dt >> 2."""
-    with pytest.raises(Unstable, match=r"unstable at t = .* try time\.dt = 0\.0125; a stop at "
-                       r"the same model time again is the model's blow-up"):
+    with pytest.raises(Unstable, match=r"unstable at t = .* try time\.dt = 0\.0125\); a stop is "
+                       r"the model's only when a grid at least 1\.5x finer per axis"):
         run(["model.mu=1.0", "numerics.constraint=explicit"], "paper", dt=0.05)
 
 

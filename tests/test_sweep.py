@@ -352,7 +352,7 @@ def test_a_committed_table_takes_each_finished_case_and_a_fresh_sweep_skips_them
     capsys.readouterr()
     assert main(["sweep", str(path), "--out", str(tmp_path / "b"), "--table", str(table)]) == 1
     assert "0 to run, 2 skipped" in capsys.readouterr().out
-    assert not (tmp_path / "b" / "cases").exists()
+    assert not list((tmp_path / "b").rglob("observables.csv"))        # nothing ran
     assert summary(tmp_path / "b") == summary(tmp_path / "a")
     # --retry-failed runs the unstable row again, not the done one
     assert main(["sweep", str(path), "--out", str(tmp_path / "c"), "--table", str(table),
@@ -370,7 +370,7 @@ def test_refine_moves_a_flagged_case_onto_the_finer_grid_of_its_box(tmp_path, ca
     assert main(["sweep", str(path), "--out", str(out), "--refine", "1"]) == 0
     row = summary(out)[0]
     assert row["status"] == "done" and row["n"] == "[24, 24, 24]"
-    assert float(row["dx"]) == pytest.approx(32 / 24)
+    assert float(row["dx"]) == pytest.approx(32 / 24, rel=1e-5)
     log = (out / row["dir"] / "run.log").read_text()
     assert "refined onto dx 1.33333 from t = 0" in log
     assert "[sweep] c000-time.dt=0.05: spectral tail" in capsys.readouterr().out

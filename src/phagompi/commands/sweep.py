@@ -54,7 +54,7 @@ def add_parser(sub):
                         "unstable) onto the 1.5x finer grid of its box, from its last checkpoint "
                         "before the warning (default 0: off)")
     s.add_argument("--table", default=None, metavar="CSV",
-                   help="a committed table of finished cases (summary.csv's columns): its rows "
+                   help=f"a committed table of finished cases ({SweepDirectory.SUMMARY}'s columns): its rows "
                         "are skipped, and each case's row goes into it when the case finishes")
     s.set_defaults(func=cmd_sweep)
     return s

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import atexit
 import functools
-import math
 import weakref
 from dataclasses import dataclass
 
@@ -57,12 +56,6 @@ def _destroy_engines(*engines):
             fft.destroy()
 
 DEALIAS_MODES = ("none", "2/3", "3/2")
-#: the resolution monitor's cutoff: the energy above this fraction of the highest mode kept
-#: (the Nyquist mode, or the 2/3 rule's last) is a field's spectral tail (:meth:`Grid.spectral_tails`)
-TAIL_CUTOFF = 2.0 / 3.0
-#: the default ``output.tail_threshold``: a run whose tails stay below it had a space error of A
-#: within 1e-3 on every calibration scene (docs/convergence.md, "The resolution monitor")
-TAIL_THRESHOLD = 1e-3
 PLANNERS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT")
 
 
@@ -75,17 +68,6 @@ def _three(value, name, kind):
         raise ValueError(f"{name} = {value!r}: give one value or three")
     out = tuple(kind(v) for v in vals)
     return out
-
-
-def refined(shape, dx, factor=1.5):
-    """(dx, shape) of the coarsest grid of the same box at least ``factor`` times finer per
-    axis: n = k * (n0 / gcd(n0)) points (every axis a whole number of points at one spacing),
-    k the smallest whole number with k >= factor * gcd(n0).  A ``factor`` below 1 gives the
-    finest grid at least that much coarser (k <= factor * gcd, at least 1)."""
-    n0 = [int(n) for n in shape]
-    g = functools.reduce(math.gcd, n0)
-    k = math.ceil(factor * g - 1e-9) if factor >= 1 else max(1, math.floor(factor * g + 1e-9))
-    return g * float(dx) / k, [k * n // g for n in n0]
 
 
 @dataclass(frozen=True)
@@ -363,7 +345,7 @@ class Grid:
 
     # ------------------------------------------------------------------ wavenumbers
     def _build_wavenumbers(self):
-        ks, ks_odd, masks, bands = [], [], [], []
+        ks, ks_odd, masks = [], [], []
         for axis in range(3):
             n, L = self.shape[axis], self.lengths[axis]
             if axis == 2:
@@ -380,10 +362,6 @@ class Grid:
             ks.append(self.backend.from_host(k[sl].reshape(shape).astype(self.real_dtype)))
             ks_odd.append(self.backend.from_host(k_odd[sl].reshape(shape).astype(self.real_dtype)))
             masks.append((numpy.abs(m[sl]) < n / 3.0).reshape(shape))
-            # the resolution monitor's band: |m| <= TAIL_CUTOFF of the highest mode kept
-            top = n / 3.0 if self.dealias == "2/3" else n / 2.0
-            bands.append(numpy.ascontiguousarray(
-                (numpy.abs(m[sl]) <= TAIL_CUTOFF * top).astype(numpy.float64)))
         #: wavenumbers of the local spectral pencil, 1/micron, broadcastable
         self.k = tuple(ks)
         #: the same with the Nyquist modes zeroed, for first derivatives
@@ -401,11 +379,6 @@ class Grid:
         sl = self.spectral_slices[2]
         self._hermitian_weight = self.backend.from_host(w[sl].reshape(1, 1, -1))
         self._hermitian_weight_1d = numpy.ascontiguousarray(w[sl], dtype=numpy.float64)
-        # the monitor's weights along each axis: the band's indicator (the last axis with the
-        # Hermitian weight), and the plain Hermitian weight of the last axis
-        self._tail_band = tuple(self.backend.from_host(b) for b in
-                                (bands[0], bands[1], bands[2] * w[sl]))
-        self._tail_all = self.backend.from_host(numpy.ascontiguousarray(w[sl]))
 
     # ------------------------------------------------------------------ reductions
     def sum(self, a):
@@ -470,35 +443,6 @@ class Grid:
         xp.multiply(self._hermitian_weight, a, out=a)
         local = float(xp.sum(a, dtype=numpy.float64))
         return self.comm.allreduce(local, op=_comm.SUM)
-
-    def spectral_tails(self, groups):
-        """The resolution monitor: for each group of spectral fields (one field, or the
-        components of a vector), the fraction of its fluctuation energy (every mode but k = 0,
-        Hermitian pairs counted) in the modes outside the cube |m_i| <= TAIL_CUTOFF * the highest
-        mode kept on each axis (N_i / 2; N_i / 3 with the 2/3 rule), all groups in one
-        reduction.  A well-resolved smooth field has a tail many decades down; a field whose
-        gradients the grid cannot hold piles energy there.  0 for a constant field."""
-        xp = self.xp
-        owner = all(sl.start == 0 for sl in self.spectral_slices)
-        b0, b1, b2 = self._tail_band
-        local = []
-        for group in groups:
-            total = band = 0.0
-            for u in group:
-                a = u.real * u.real
-                a += u.imag * u.imag
-                total += float(xp.sum(a @ self._tail_all))
-                band += float(b0 @ ((a @ b2) @ b1))
-                if owner:
-                    zero = float(a[0, 0, 0])
-                    total -= zero
-                    band -= zero
-            local += [total, band]
-        sums = self.comm.allreduce(local, op=_comm.sum_each) if self.size > 1 else local
-        out = []
-        for total, band in zip(sums[0::2], sums[1::2]):
-            out.append(max(total - band, 0.0) / total if total > 0 else 0.0)
-        return out
 
     def all_finite(self, a):
         """True on every rank when ``a`` is finite on every rank."""

@@ -9,7 +9,7 @@
   P_i of all bodies add up to P; for one particle P_1 = P.
 * ``tail_rho``, ``tail_p``: the resolution monitor, each evolved field's spectral tail (the
   fraction of its fluctuation energy above 2/3 of the Nyquist wavenumber,
-  :meth:`~phagompi.core.grid.Grid.spectral_tails`; p's three components together).
+  :func:`~phagompi.core.resolution.spectral_tails`; p's three components together).
 * ``overlap = sum_i Int Phi_i rho`` (micron^3, unnormalised; defined without a reference),
   ``volume = Int rho``, ``rho_min``, ``rho_max``; with a substrate ``contact_substrate =
   Int Phi_s rho`` (an absolute overlap, micron^3: the paper defines no A_full for it).
@@ -18,6 +18,8 @@
 from __future__ import annotations
 
 import math
+
+from phagompi.core.resolution import spectral_tails
 
 
 class Observables:
@@ -92,7 +94,7 @@ class Observables:
             if self.n_particles > 1:
                 row[f"A_{i + 1}"], row[f"P_{i + 1}"] = a_i, p_i
         row["A"] = sum(a_values) / len(a_values) if a_values else math.nan
-        tails = g.spectral_tails([[state[k] for k in ks] for ks in self.fields.values()])
+        tails = spectral_tails(g, [[state[k] for k in ks] for ks in self.fields.values()])
         for name, tail in zip(self.fields, tails):
             row[f"tail_{name}"] = tail
         if self.substrate:

@@ -62,7 +62,7 @@ from phagompi.physics.geometry import particle_shape, unit
 from phagompi.setup.scene import SceneError
 from phagompi.physics.static_fields import tanh_sphere
 from phagompi.core.timesteppers import SCHEMES, make_integrator
-from phagompi.core.grid import refined
+from phagompi.core.resolution import refined
 from phagompi.runs.afull_cache import CacheError, Partial, cache_refusal, cached_entry, store
 from phagompi.simulation.callbacks import nonfinite_fields
 from phagompi.simulation.loop import Simulation

@@ -27,9 +27,24 @@ from phagompi.runs.reference import a_full
 from phagompi.runs.run import check_schedules, execute
 from phagompi.setup.build import build, make_grid
 from phagompi.setup.preflight import preflight
-from phagompi.setup.scene import (REGRID, RESUMABLE, RESUMABLE_TEXT, apply_override, box_of,
-                                  first_difference, format_value, load_scene, resolve, same_box,
-                                  stored, to_toml)
+from phagompi.setup.scene import (RESUMABLE, RESUMABLE_TEXT, apply_override, first_difference,
+                                  format_value, load_scene, resolve, stored, to_toml)
+
+
+#: The keys a resume onto another grid of the same box changes (``phagompi resume DIR --set
+#: grid.dx=... --set 'grid.n=[...]'``): the state is resampled spectrally.
+REGRID = frozenset({("grid", "n"), ("grid", "dx")})
+
+
+def box_of(scene):
+    """The box of a scene, grid.n * grid.dx per axis, micron."""
+    n, dx = scene["grid"]["n"], float(scene["grid"]["dx"])
+    return [k * dx for k in (n if isinstance(n, (list, tuple)) else [n] * 3)]
+
+
+def same_box(a, b):
+    """True when the scenes' boxes agree to 1e-9 relative on every axis."""
+    return all(math.isclose(x, y, rel_tol=1e-9) for x, y in zip(box_of(a), box_of(b)))
 
 
 def resume_run(directory, overrides=(), checkpoint=None, comm=None):

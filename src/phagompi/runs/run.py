@@ -252,7 +252,7 @@ def execute(problem, rundir, full, log, header=None, errors=None, history=None):
         f"{last['volume']:.1f} ({100 * (last['volume'] / problem.model.V0 - 1):+.2f} % of V0), "
         f"{sim.step} steps, {sim.rhs_evaluations} RHS evaluations{_krylov(sim.integrator)}, "
         f"{wall:.1f} s wall; observables in {rundir.observables_path}")
-    log(sim.callback("resolution monitor").summary())
+    log(sim.callback("resolution monitor").summary(sim))
     rundir.write_resolution(sim.callback("resolution monitor").record(), comm)
     if t["settle_err"] > 0:
         log(sim.callback("settled stop").summary())

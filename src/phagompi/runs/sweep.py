@@ -17,7 +17,7 @@ import time
 from mpi4py import MPI
 
 from phagompi.core.comm import print0
-from phagompi.core.grid import refined
+from phagompi.core.resolution import refined
 from phagompi.io.checkpoint import (CheckpointError, NoCheckpoint, list_checkpoints, read_header,
                                    validate_header)
 from phagompi.io.rundir import RunDirectory

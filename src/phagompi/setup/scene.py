@@ -19,7 +19,8 @@ from pathlib import Path
 from phagompi.core.errors import InputError
 from phagompi.core.backend import BACKENDS, DTYPES
 from phagompi.core.fft import DECOMPOSITIONS
-from phagompi.core.grid import DEALIAS_MODES, TAIL_THRESHOLD
+from phagompi.core.grid import DEALIAS_MODES
+from phagompi.core.resolution import TAIL_THRESHOLD
 from phagompi.core.timesteppers import SCHEMES
 from phagompi.physics.parameters import TABLE_1
 from phagompi.physics.static_fields import STATIC_INITS
@@ -143,22 +144,6 @@ RESUMABLE = ({("time", "t_end"), ("time", "progress_every"), ("numerics", "threa
 RESUMABLE_KEYS = frozenset(f"{s}.{k}" for s, k in RESUMABLE)
 RESUMABLE_TEXT = ", ".join(sorted(k for k in RESUMABLE_KEYS if not k.startswith("output.")))
 RESUMABLE_TEXT += " and output.*"
-
-
-#: The keys a resume onto another grid of the same box changes (``phagompi resume DIR --set
-#: grid.dx=... --set 'grid.n=[...]'``): the state is resampled spectrally.
-REGRID = frozenset({("grid", "n"), ("grid", "dx")})
-
-
-def box_of(scene):
-    """The box of a scene, grid.n * grid.dx per axis, micron."""
-    n, dx = scene["grid"]["n"], float(scene["grid"]["dx"])
-    return [k * dx for k in (n if isinstance(n, (list, tuple)) else [n] * 3)]
-
-
-def same_box(a, b):
-    """True when the scenes' boxes agree to 1e-9 relative on every axis."""
-    return all(math.isclose(x, y, rel_tol=1e-9) for x, y in zip(box_of(a), box_of(b)))
 
 
 def first_difference(a, b, ignore=RESUMABLE, unplaced=False):

@@ -2,7 +2,7 @@
 
 Every observables row carries each evolved field's spectral tail (``tail_<field>``: the
 fraction of its fluctuation energy above 2/3 of the Nyquist wavenumber,
-:meth:`~phagompi.core.grid.Grid.spectral_tails`).  :class:`ResolutionMonitor` is an action on
+:func:`~phagompi.core.resolution.spectral_tails`).  :class:`ResolutionMonitor` is an action on
 the rows' schedule, attached after the observables: it keeps the worst tail of the run and the
 tails of the last good row, warns once (one line) when a tail crosses ``output.tail_threshold``,
 and gives the loop its stop diagnosis (:meth:`ResolutionMonitor.diagnose`).
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from phagompi.core.grid import TAIL_THRESHOLD, refined
+from phagompi.core.resolution import TAIL_ERROR_FACTOR, TAIL_THRESHOLD, refined
 
 __all__ = ["TAIL_THRESHOLD", "ResolutionMonitor", "grid_advice"]
 
@@ -90,20 +90,29 @@ class ResolutionMonitor:
             g = sim.grid
             self.log(f"warning: the grid under-resolves {field} at t = {sim.t:g} s: its spectral "
                      f"tail {tail:.1e} is above output.tail_threshold = {self.threshold:g}, so the "
-                     f"space error of A may exceed the calibrated 1e-3; a 1.5x finer grid of the "
+                     f"space error of A may exceed 1e-3 (calibrated); a 1.5x finer grid of the "
                      f"same box: {grid_advice(g.shape, g.dx[0])} (phagompi resume DIR with the "
                      "same two settings continues this run on it)")
 
-    def summary(self):
-        """One line for the run's summary: the worst tail and what it says of the space error."""
+    def summary(self, sim=None):
+        """One line for the run's summary: the worst tail, the space-error estimate of A it
+        gives by the calibration (at most TAIL_ERROR_FACTOR x the tail), and beside it the
+        time error the integrator controls (``sim``: the finished simulation)."""
         tail, field, t = self.worst
         if field is None:
             return "resolution: no observables row"
-        verdict = ("within the threshold: space error of A within 1e-3 (calibrated, "
-                   "docs/convergence.md)" if tail <= self.threshold else
-                   "ABOVE the threshold: the space error of A may exceed 1e-3; refine the grid")
+        est = TAIL_ERROR_FACTOR * tail
+        verdict = (f"space error of A estimated at most {est:.1e} (calibrated: "
+                   f"{TAIL_ERROR_FACTOR:g} x the tail, docs/convergence.md)")
+        if not tail <= self.threshold:
+            verdict += ", ABOVE the threshold: refine the grid"
+        time = ""
+        if sim is not None:
+            time = ("; time: each step's error within time.tol = "
+                    f"{sim.integrator.tol:g}" if sim.adaptive else
+                    f"; time: fixed time.dt = {sim.integrator.dt:g} s (its error not estimated)")
         return (f"resolution: worst spectral tail {tail:.1e} ({field}, t = {t:g} s), threshold "
-                f"{self.threshold:g}: {verdict}")
+                f"{self.threshold:g}: {verdict}{time}")
 
     def diagnose(self, sim, field):
         """The advice of a stop of ``field`` at the current step (the loop's diagnosis hook)."""
@@ -120,7 +129,8 @@ class ResolutionMonitor:
             return (f"the spectral tail at the last good row (t = {t_row:g} s) was {where}, "
                     f"above output.tail_threshold = {self.threshold:g} ({worst}): the grid "
                     f"under-resolves it; refine the grid: {finer} (phagompi resume DIR with "
-                    f"these settings goes on from the last good checkpoint); {model}")
+                    f"these settings goes on from the last good checkpoint); the other suspect "
+                    f"is the step ({sim.step_advice()}); {model}")
         return (f"the spectral tail at the last good row (t = {t_row:g} s) was {where}, within "
                 f"output.tail_threshold = {self.threshold:g}: the grid resolved the fields "
                 f"there, so suspect the step first ({sim.step_advice()}); {model}")
