@@ -2,6 +2,8 @@
 # (docs/setup.md, Clusters).
 #   make test   -- set up (once), then the lint (ruff), the serial tests and the MPI tests on 2 ranks
 #   make demo   -- set up (once), then the built-in demo scene on 2 ranks
+#   make test-slurm -- (root; not in make test) jobs/*.slurm under a real single-node SLURM
+#                  started on this machine (tools/slurm-test.sh; docs/cluster.md)
 SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -12,6 +14,11 @@ export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 # the launcher of the MPI mpi4py was built against (tools/setup.sh writes it into the venv)
 MPIEXEC = $(if $(wildcard $(VENV)/bin/mpiexec),$(VENV)/bin/mpiexec,mpirun)
+# test-mpi4 starts 4 ranks in any allocation: srun (the launcher itself, or the one the venv's
+# mpiexec wraps) refuses more tasks than `salloc -n 2` gave unless overcommitted; mpiexec and
+# mpirun place the 4 ranks on the allocation's cores themselves
+LAUNCHER = $(notdir $(firstword $(if $(filter $(VENV)/bin/mpiexec,$(MPIEXEC)),$(shell sed -n 's/^exec //p' $(VENV)/bin/mpiexec),$(MPIEXEC))))
+MPIEXEC4 = $(MPIEXEC) $(if $(and $(SLURM_JOB_ID),$(filter srun,$(LAUNCHER))),--overcommit)
 # Open MPI's mpirun refuses more ranks than cores, and root, without these; MPICH ignores them
 export OMPI_MCA_rmaps_base_oversubscribe ?= 1
 # Open MPI's mpirun forwards SIGTERM/SIGINT as SIGTERM, then SIGKILLs the ranks after this many
@@ -22,7 +29,7 @@ export OMPI_ALLOW_RUN_AS_ROOT ?= 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
 endif
 
-.PHONY: setup lint test test-serial test-mpi test-mpi4 demo bench clean
+.PHONY: setup lint test test-serial test-mpi test-mpi4 test-slurm demo bench clean
 
 setup: $(STAMP)
 
@@ -51,7 +58,12 @@ test-mpi: setup
 # the 2x2 pencil of the clusters: 4 ranks against 1, oversubscribed (MPICH needs no flag, Open
 # MPI the oversubscribe variable above)
 test-mpi4: setup
-	timeout 600 $(MPIEXEC) -n 4 $(PY) -m mpi4py -m pytest --with-mpi -m mpi4 -q -p no:cacheprovider tests/test_pencil4.py
+	timeout 600 $(MPIEXEC4) -n 4 $(PY) -m mpi4py -m pytest --with-mpi -m mpi4 -q -p no:cacheprovider tests/test_pencil4.py
+
+# jobs/run.slurm, long-run.slurm (a checkpoint and a requeue) and sweep-array.slurm under a
+# real single-node SLURM it starts here (installs slurm-wlm and munge if missing; root)
+test-slurm: setup
+	bash tools/slurm-test.sh $(VENV)
 
 demo: setup
 	$(MPIEXEC) -n $(NP) $(VENV)/bin/phagompi run demo --overwrite
