@@ -48,7 +48,8 @@ phagompi_args() {
 #                   minutes before walltime).  PHAGOMPI_SRUN_MPI picks srun's --mpi plugin:
 #                   pmi2 by default (as before; MPICH, Intel MPI); Open MPI builds often want
 #                   pmix, HPE Cray EX cray_shasta (`srun --mpi=list` names what the site has);
-#                   set but empty: no --mpi, the site's default.
+#                   set but empty: no --mpi, the site's default.  The ranks get
+#                   PHAGOMPI_PLAIN_EXIT=1 (below).
 #   PHAGOMPI_LAUNCHER=mpirun
 #                   the venv's launcher ($PHAGOMPI_VENV/bin/mpiexec, the MPI mpi4py was built
 #                   against) on $SLURM_NTASKS ranks.  Submit with --signal=B:USR1@600 so that
@@ -61,8 +62,10 @@ phagompi_args() {
 phagompi_launch() {
     case "${PHAGOMPI_LAUNCHER:-srun}" in
     srun)
+        # srun returns the ranks' own exit status, but 137 after an MPI_Abort (it kills the
+        # step): PHAGOMPI_PLAIN_EXIT=1 makes a run stopped by a signal exit 4 on every rank
         local mpi=${PHAGOMPI_SRUN_MPI-pmi2}
-        srun ${mpi:+--mpi=$mpi} "$@" ;;
+        PHAGOMPI_PLAIN_EXIT=1 srun ${mpi:+--mpi=$mpi} "$@" ;;
     mpirun | mpiexec)
         local exe=$PHAGOMPI_VENV/bin/mpiexec status pid
         [ -x "$exe" ] || exe=mpirun

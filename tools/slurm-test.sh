@@ -9,10 +9,11 @@
 #   run.slurm        the demo scene, tiny                          -> COMPLETED, exit 0, done
 #   run.slurm        a scene that is refused (a bad key)           -> FAILED, exit 2, no requeue
 #   run.slurm        a crash (a stand-in phagompi that exits 139)  -> FAILED, exit 139, no requeue
-#   long-run.slurm   --time=1 --signal=USR1@50: the signal stops the run with a checkpoint, the
-#                    job requeues itself and the resume finishes   -> COMPLETED, requeued >= 1
+#   long-run.slurm   --time=2 --signal=USR1@60, 120 s of steps at the speed the first run
+#                    measured: the signal stops the run with a checkpoint, the job requeues
+#                    itself and the resume finishes                -> COMPLETED, requeued >= 1
 #   long-run.slurm   the same directory with a changed grid.n      -> FAILED, exit 2, no requeue
-#   long-run.slurm   --time=1 with PHAGOMPI_MAX_REQUEUES=0         -> FAILED, exit 4, no requeue
+#   long-run.slurm   --time=1 --signal=USR1@30, PHAGOMPI_MAX_REQUEUES=0 -> FAILED, exit 4, no requeue
 #   sweep-array.slurm --array=0-1, two tiny cases                  -> COMPLETED twice, done
 # checks each job's final state, exit code and restart count (scontrol show job; sacct needs
 # slurmdbd, which this does not set up), and the observables (the last time reached, times
@@ -58,7 +59,7 @@ trap 'stop' EXIT
 trap 'stop; exit 130' INT TERM
 port() { python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 host=$(hostname -s)
-cpus=$(nproc)
+cpus=$(getconf _NPROCESSORS_ONLN)     # not nproc: it follows OMP_NUM_THREADS
 dd if=/dev/urandom of="$T/munge/munge.key" bs=1024 count=1 status=none && chmod 600 "$T/munge/munge.key"
 cat > "$T/slurm.conf" <<EOF
 ClusterName=phagompi-test
@@ -118,9 +119,9 @@ say "up: munged, slurmctld, slurmd (PIDs ${pids[*]}), node $host with $cpus CPUs
 work=$T/work
 mkdir -p "$work" && cd "$work" || exit 1
 export PHAGOMPI_VENV=$VENV OMP_NUM_THREADS=1 PHAGOMPI_CACHE=$T/cache
-# a tiny demo: 16^3, a small bead, no A_full reference
-tiny=(--set 'grid.n=[16,16,16]' --set cell.radius=4 --set 'cell.center=[6.4,6.4,5.2]'
-      --set particles.0.radius=1.5 --set numerics.reference=none --set time.output_every=0.5)
+# a tiny demo: 16^3 at dx 1.6, a smaller cell and bead, no A_full reference
+tiny=(--set 'grid.n=[16,16,16]' --set grid.dx=1.6 --set cell.radius=5 --set particles.0.radius=2
+      --set numerics.reference=none)
 submit() { sbatch --parsable "$@" | cut -d';' -f1; }
 # the stand-in for a crash: a "venv" whose phagompi leaves run.status running and dies
 mkdir -p "$T/crash-venv/bin"
@@ -129,42 +130,55 @@ printf '#!/bin/sh\necho running > crash/run.status 2>/dev/null || { mkdir -p cra
 chmod +x "$T/crash-venv/bin/phagompi"
 
 t0=$(date +%s)
-j_run=$(submit --ntasks=2 --time=5 "$root/jobs/run.slurm" demo --out run "${tiny[@]}" --set time.t_end=2)
+# fixed steps (etdrk2, dt 0.05) so that the long run's length can be set from this machine's speed
+fixed=(--set time.scheme=etdrk2 --set time.dt=0.05)
+j_run=$(submit --ntasks=2 --time=5 "$root/jobs/run.slurm" demo --out run "${tiny[@]}" "${fixed[@]}" --set time.t_end=2)
 j_bad=$(submit --ntasks=1 --time=5 "$root/jobs/run.slurm" demo --out bad --set grid.no_such_key=1)
 j_crash=$(PHAGOMPI_VENV=$T/crash-venv submit --ntasks=1 --time=5 "$root/jobs/long-run.slurm" demo --out crash)
-# long enough to be running when the walltime signal comes, short enough for its resume to end
-j_long=$(submit --ntasks=2 --time=1 --signal=USR1@50 "$root/jobs/long-run.slurm" demo --out long "${tiny[@]}" \
-         --set time.t_end=${PHAGOMPI_SLURM_TEST_T_END:-40})
-j_cap=$(PHAGOMPI_MAX_REQUEUES=0 submit --ntasks=1 --time=1 --signal=USR1@50 "$root/jobs/long-run.slurm" demo \
+j_cap=$(PHAGOMPI_MAX_REQUEUES=0 submit --ntasks=1 --time=1 --signal=USR1@30 "$root/jobs/long-run.slurm" demo \
         --out cap "${tiny[@]}" --set time.t_end=10000)
 cat > sweep.toml <<'EOF'
 base = "demo"
 out = "sweep"
 [set]
 "grid.n" = [16, 16, 16]
-"cell.radius" = 4
-"cell.center" = [6.4, 6.4, 5.2]
+"grid.dx" = 1.6
+"cell.radius" = 5
 "numerics.reference" = "none"
 "time.t_end" = 2
 [vary]
-"particles.0.radius" = [1.0, 1.5]
+"particles.0.radius" = [2.0, 2.5]
 EOF
 j_sweep=$(submit --ntasks=1 --time=5 --array=0-1 "$root/jobs/sweep-array.slurm" sweep.toml)
-say "submitted from $work: run $j_run, refused $j_bad, crash $j_crash, long-run $j_long, capped $j_cap, sweep array $j_sweep"
+say "submitted from $work: run $j_run, refused $j_bad, crash $j_crash, capped $j_cap, sweep array $j_sweep"
 
 field() { scontrol show job "$1" 2>/dev/null | tr ' ' '\n' | sed -n "s/^$2=//p" | head -n 1; }
-final() {   # final JOBID...: wait (10 min at most) until none is pending, running or requeued
-    local j s
-    for _ in $(seq 600); do
+final() {   # final JOBID...: wait (15 min at most) until none is pending, running or requeued
+    local j busy
+    for _ in $(seq 900); do
+        busy=
         for j in "$@"; do
-            s=$(field "$j" JobState)
-            case $s in PENDING | RUNNING | REQUEUED | COMPLETING | CONFIGURING | REQUEUE_HOLD | REQUEUE_FED) continue 2 ;; esac
+            case $(field "$j" JobState) in
+            PENDING | RUNNING | REQUEUED | COMPLETING | CONFIGURING | REQUEUE_HOLD | REQUEUE_FED) busy=1 ;;
+            esac
         done
-        return 0
+        [ -z "$busy" ] && return 0
+        sleep 1
     done
     return 1
 }
-final "$j_run" "$j_bad" "$j_crash" "$j_long" "$j_cap" "${j_sweep}_0" "${j_sweep}_1" || say "FAIL  not all jobs ended in 10 min"
+final "$j_run" || say "FAIL  run.slurm did not end in 10 min"
+# the long run: --time=2 --signal=USR1@60 sends SIGUSR1 60-90 s after the start (slurmctld
+# checks the time limits every 30 s); its length, 120 s of this machine's steps as the first
+# run measured them, makes the signal stop it with a checkpoint, and the resume after the
+# requeue end it (SLURM starts a requeued job about 2 min later)
+rate=$(sed -n 's/.* \([0-9]*\) steps, .* \([0-9.]*\) s wall.*/\1 \2/p' run/run.log | awk '{printf "%.2f", $1 / $2}')
+steps=$(awk -v r="${rate:-2}" 'BEGIN {n = int(r * 120); print (n < 200 ? 200 : n > 20000 ? 20000 : n)}')
+t_end_long=$(awk -v n="$steps" 'BEGIN {print n * 0.05}')
+j_long=$(submit --ntasks=2 --time=2 --signal=USR1@60 "$root/jobs/long-run.slurm" demo --out long "${tiny[@]}" \
+         "${fixed[@]}" --set time.t_end="$t_end_long")
+say "the first run did ${rate:-?} steps/s: long-run $j_long to t = $t_end_long s ($steps steps)"
+final "$j_bad" "$j_crash" "$j_long" "$j_cap" "${j_sweep}_0" "${j_sweep}_1" || say "FAIL  not all jobs ended in 15 min"
 say "all jobs ended after $(( $(date +%s) - t0 )) s"
 report() { say "job $1 ($2): $(field "$1" JobState), exit code $(field "$1" ExitCode), restarts $(field "$1" Restarts), run time $(field "$1" RunTime)"; }
 report "$j_run" run; report "$j_bad" refused; report "$j_crash" crash; report "$j_long" long-run
@@ -187,13 +201,13 @@ check "long-run.slurm: requeued at least once after a checkpoint" ge "$(field "$
 check "long-run.slurm: stopped by the signal (exit 4) and resumed" eval \
     'grep -q "exit status 4, run.status: interrupted" "phagompi-long-$j_long.out" && grep -q "resuming" long/run.log'
 check "long-run.slurm: run.status done, observables to t_end, times increasing" eval \
-    '[ "$(cat long/run.status)" = done ] && reached long "${PHAGOMPI_SLURM_TEST_T_END:-40}" && increasing long'
+    '[ "$(cat long/run.status)" = done ] && reached long "$t_end_long" && increasing long'
 check "long-run.slurm, PHAGOMPI_MAX_REQUEUES=0: FAILED, exit 4, not requeued" is "$j_cap" "FAILED 4:0 0"
 check "long-run.slurm, PHAGOMPI_MAX_REQUEUES=0: a checkpoint, run.status interrupted" eval \
     'ls cap/checkpoints/ckpt_*.h5 >/dev/null 2>&1 && [ "$(cat cap/run.status)" = interrupted ]'
 # a resume of the finished long run with another grid is refused: FAILED, never requeued
 j_refused=$(submit --ntasks=2 --time=5 "$root/jobs/long-run.slurm" demo --out long "${tiny[@]}" \
-            --set 'grid.n=[20,20,20]' --set time.t_end=${PHAGOMPI_SLURM_TEST_T_END:-40})
+            --set 'grid.n=[20,20,20]' "${fixed[@]}" --set time.t_end=$t_end_long)
 final "$j_refused"
 report "$j_refused" "refused resume"
 check "long-run.slurm, refused resume: FAILED, exit 2, not requeued" is "$j_refused" "FAILED 2:0 0"

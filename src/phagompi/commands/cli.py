@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -295,10 +296,12 @@ def main(argv=None):
         check_paths(args)
         check_cache(args)
         status = args.func(args)
-        if status == 4 and comm.Get_size() > 1:
+        if status == 4 and comm.Get_size() > 1 and os.environ.get("PHAGOMPI_PLAIN_EXIT") != "1":
             # stopped by a signal, checkpoint written and files closed.  MPICH's mpirun, having
             # forwarded the signal, reports 0 for a plain exit; MPI_Abort hands the status to it
             # and to Open MPI's mpirun alike (both measured; each prints an abort notice).
+            # srun returns 137 after an MPI_Abort (it kills the step) but the ranks' own status
+            # after a plain exit: jobs/launch.sh sets PHAGOMPI_PLAIN_EXIT=1 for srun.
             print0(f"phagompi: exit status {status} (stopped by a signal), handed to the "
                    "launcher through MPI_Abort", file=sys.stderr)
             sys.stdout.flush()
