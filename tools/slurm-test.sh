@@ -8,7 +8,8 @@
 # munged, slurmctld and slurmd, submits from a directory outside the repository
 #   run.slurm        the demo scene, tiny                          -> COMPLETED, exit 0, done
 #   run.slurm        a scene that is refused (a bad key)           -> FAILED, exit 2, no requeue
-#   run.slurm        a crash (a stand-in phagompi that exits 139)  -> FAILED, exit 139, no requeue
+#   long-run.slurm   a crash (a stand-in phagompi leaves run.status "running" and dies of
+#                    SIGSEGV)                                      -> FAILED, exit 139, no requeue
 #   long-run.slurm   --time=2 --signal=USR1@60, 120 s of steps at the speed the first run
 #                    measured: the signal stops the run with a checkpoint, the job requeues
 #                    itself and the resume finishes                -> COMPLETED, requeued >= 1
@@ -47,6 +48,11 @@ say "directory $T"
 pids=()
 stop() {
     local p
+    # first the jobs still there (slurmstepd and the ranks outlive slurmd), then the daemons
+    if [ ${#pids[@]} -gt 0 ] && [ -n "$(squeue -h -o %i 2>/dev/null)" ]; then
+        scancel --user="$(id -un)" 2>/dev/null
+        for _ in $(seq 60); do [ -z "$(squeue -h -o %i 2>/dev/null)" ] && break; sleep 1; done
+    fi
     for p in "${pids[@]}"; do kill "$p" 2>/dev/null; done
     for p in "${pids[@]}"; do
         for _ in $(seq 50); do kill -0 "$p" 2>/dev/null || break; sleep 0.2; done
@@ -132,9 +138,11 @@ chmod +x "$T/crash-venv/bin/phagompi"
 t0=$(date +%s)
 # fixed steps (etdrk2, dt 0.05) so that the long run's length can be set from this machine's speed
 fixed=(--set time.scheme=etdrk2 --set time.dt=0.05)
-j_run=$(submit --ntasks=2 --time=5 "$root/jobs/run.slurm" demo --out run "${tiny[@]}" "${fixed[@]}" --set time.t_end=2)
+# (its last progress line, from t = 1 to 2, gives the speed once the kernels are compiled)
+j_run=$(submit --ntasks=2 --time=5 "$root/jobs/run.slurm" demo --out run "${tiny[@]}" "${fixed[@]}" \
+        --set time.t_end=2 --set time.progress_every=1)
 j_bad=$(submit --ntasks=1 --time=5 "$root/jobs/run.slurm" demo --out bad --set grid.no_such_key=1)
-j_crash=$(PHAGOMPI_VENV=$T/crash-venv submit --ntasks=1 --time=5 "$root/jobs/long-run.slurm" demo --out crash)
+j_crash=$(PHAGOMPI_VENV=$T/crash-venv submit --ntasks=1 --time=15 "$root/jobs/long-run.slurm" demo --out crash)
 j_cap=$(PHAGOMPI_MAX_REQUEUES=0 submit --ntasks=1 --time=1 --signal=USR1@30 "$root/jobs/long-run.slurm" demo \
         --out cap "${tiny[@]}" --set time.t_end=10000)
 cat > sweep.toml <<'EOF'
@@ -149,7 +157,8 @@ out = "sweep"
 [vary]
 "particles.0.radius" = [2.0, 2.5]
 EOF
-j_sweep=$(submit --ntasks=1 --time=5 --array=0-1 "$root/jobs/sweep-array.slurm" sweep.toml)
+# (--time=15: the script's --signal=USR1@600 would stop a case with less than 10 min at once)
+j_sweep=$(submit --ntasks=1 --time=15 --array=0-1 "$root/jobs/sweep-array.slurm" sweep.toml)
 say "submitted from $work: run $j_run, refused $j_bad, crash $j_crash, capped $j_cap, sweep array $j_sweep"
 
 field() { scontrol show job "$1" 2>/dev/null | tr ' ' '\n' | sed -n "s/^$2=//p" | head -n 1; }
@@ -172,8 +181,8 @@ final "$j_run" || say "FAIL  run.slurm did not end in 10 min"
 # checks the time limits every 30 s); its length, 120 s of this machine's steps as the first
 # run measured them, makes the signal stop it with a checkpoint, and the resume after the
 # requeue end it (SLURM starts a requeued job about 2 min later)
-rate=$(sed -n 's/.* \([0-9]*\) steps, .* \([0-9.]*\) s wall.*/\1 \2/p' run/run.log | awk '{printf "%.2f", $1 / $2}')
-steps=$(awk -v r="${rate:-2}" 'BEGIN {n = int(r * 120); print (n < 200 ? 200 : n > 20000 ? 20000 : n)}')
+rate=$(grep 'steps/s' run/run.log | tail -n 1 | sed -n 's|.* \([0-9.]*\) steps/s.*|\1|p')
+steps=$(awk -v r="${rate:-2}" 'BEGIN {n = int(r * 120); print (n < 30 ? 30 : n > 20000 ? 20000 : n)}')
 t_end_long=$(awk -v n="$steps" 'BEGIN {print n * 0.05}')
 j_long=$(submit --ntasks=2 --time=2 --signal=USR1@60 "$root/jobs/long-run.slurm" demo --out long "${tiny[@]}" \
          "${fixed[@]}" --set time.t_end="$t_end_long")
