@@ -141,6 +141,35 @@ fixed=(--set time.scheme=etdrk2 --set time.dt=0.05)
 # (its last progress line, from t = 1 to 2, gives the speed once the kernels are compiled)
 j_run=$(submit --ntasks=2 --time=5 "$root/jobs/run.slurm" demo --out run "${tiny[@]}" "${fixed[@]}" \
         --set time.t_end=2 --set time.progress_every=1)
+
+field() { scontrol show job "$1" 2>/dev/null | tr ' ' '\n' | sed -n "s/^$2=//p" | head -n 1; }
+final() {   # final JOBID...: wait (15 min at most) until none is pending, running or requeued
+    local j busy
+    for _ in $(seq 900); do
+        busy=
+        for j in "$@"; do
+            case $(field "$j" JobState) in
+            PENDING | RUNNING | REQUEUED | COMPLETING | CONFIGURING | REQUEUE_HOLD | REQUEUE_FED) busy=1 ;;
+            esac
+        done
+        [ -z "$busy" ] && return 0
+        sleep 1
+    done
+    return 1
+}
+say "submitted from $work: run $j_run (alone: it measures this machine's speed)"
+final "$j_run" || say "FAIL  run.slurm did not end in 15 min"
+# the long run: --time=2 --signal=USR1@60 sends SIGUSR1 60-90 s after the start (slurmctld
+# checks the time limits every 30 s); its length, 120 s of this machine's steps as the first
+# run measured them, makes the signal stop it with a checkpoint, and the resume after the
+# requeue end it (SLURM starts a requeued job about 2 min later)
+rate=$(grep 'steps/s' run/run.log | tail -n 1 | sed -n 's|.* \([0-9.]*\) steps/s.*|\1|p')
+steps=$(awk -v r="${rate:-2}" 'BEGIN {n = int(r * 120); print (n < 30 ? 30 : n > 20000 ? 20000 : n)}')
+t_end_long=$(awk -v n="$steps" 'BEGIN {print n * 0.05}')
+j_long=$(submit --ntasks=2 --time=2 --signal=USR1@60 "$root/jobs/long-run.slurm" demo --out long "${tiny[@]}" \
+         "${fixed[@]}" --set time.t_end="$t_end_long")
+say "the first run did ${rate:-?} steps/s: long-run $j_long to t = $t_end_long s ($steps steps)"
+# the others, which run while the long run waits to be started again
 j_bad=$(submit --ntasks=1 --time=5 "$root/jobs/run.slurm" demo --out bad --set grid.no_such_key=1)
 j_crash=$(PHAGOMPI_VENV=$T/crash-venv submit --ntasks=1 --time=15 "$root/jobs/long-run.slurm" demo --out crash)
 j_cap=$(PHAGOMPI_MAX_REQUEUES=0 submit --ntasks=1 --time=1 --signal=USR1@30 "$root/jobs/long-run.slurm" demo \
@@ -159,34 +188,7 @@ out = "sweep"
 EOF
 # (--time=15: the script's --signal=USR1@600 would stop a case with less than 10 min at once)
 j_sweep=$(submit --ntasks=1 --time=15 --array=0-1 "$root/jobs/sweep-array.slurm" sweep.toml)
-say "submitted from $work: run $j_run, refused $j_bad, crash $j_crash, capped $j_cap, sweep array $j_sweep"
-
-field() { scontrol show job "$1" 2>/dev/null | tr ' ' '\n' | sed -n "s/^$2=//p" | head -n 1; }
-final() {   # final JOBID...: wait (15 min at most) until none is pending, running or requeued
-    local j busy
-    for _ in $(seq 900); do
-        busy=
-        for j in "$@"; do
-            case $(field "$j" JobState) in
-            PENDING | RUNNING | REQUEUED | COMPLETING | CONFIGURING | REQUEUE_HOLD | REQUEUE_FED) busy=1 ;;
-            esac
-        done
-        [ -z "$busy" ] && return 0
-        sleep 1
-    done
-    return 1
-}
-final "$j_run" || say "FAIL  run.slurm did not end in 10 min"
-# the long run: --time=2 --signal=USR1@60 sends SIGUSR1 60-90 s after the start (slurmctld
-# checks the time limits every 30 s); its length, 120 s of this machine's steps as the first
-# run measured them, makes the signal stop it with a checkpoint, and the resume after the
-# requeue end it (SLURM starts a requeued job about 2 min later)
-rate=$(grep 'steps/s' run/run.log | tail -n 1 | sed -n 's|.* \([0-9.]*\) steps/s.*|\1|p')
-steps=$(awk -v r="${rate:-2}" 'BEGIN {n = int(r * 120); print (n < 30 ? 30 : n > 20000 ? 20000 : n)}')
-t_end_long=$(awk -v n="$steps" 'BEGIN {print n * 0.05}')
-j_long=$(submit --ntasks=2 --time=2 --signal=USR1@60 "$root/jobs/long-run.slurm" demo --out long "${tiny[@]}" \
-         "${fixed[@]}" --set time.t_end="$t_end_long")
-say "the first run did ${rate:-?} steps/s: long-run $j_long to t = $t_end_long s ($steps steps)"
+say "submitted from $work: run $j_run, long-run $j_long, refused $j_bad, crash $j_crash, capped $j_cap, sweep array $j_sweep"
 final "$j_bad" "$j_crash" "$j_long" "$j_cap" "${j_sweep}_0" "${j_sweep}_1" || say "FAIL  not all jobs ended in 15 min"
 say "all jobs ended after $(( $(date +%s) - t0 )) s"
 report() { say "job $1 ($2): $(field "$1" JobState), exit code $(field "$1" ExitCode), restarts $(field "$1" Restarts), run time $(field "$1" RunTime)"; }
