@@ -37,7 +37,7 @@ fi
 # a first start with --overwrite replaces an earlier run; every other start resumes from a checkpoint
 if ls "$job_out"/checkpoints/ckpt_*.h5 >/dev/null 2>&1 &&
         ! { [ -n "$job_overwrite" ] && [ "${SLURM_RESTART_COUNT:-0}" = 0 ]; }; then
-    phagompi_launch "$PHAGOMPI" resume "$job_out" "${job_resume[@]}"
+    phagompi_launch "$PHAGOMPI" resume "$job_out" ${job_resume[@]+"${job_resume[@]}"}
 else
     phagompi_launch "$PHAGOMPI" run "$@"
 fi
