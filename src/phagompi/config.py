@@ -16,6 +16,9 @@ and a process may change it between runs.
   ``packed`` (contiguous blocks by one ``Alltoallv``), ``alltoallw`` (mpi4py-fft's subarray
   datatypes) or ``auto`` (default: ``alltoallw`` under Open MPI, else ``packed``); the same
   bytes either way.
+* ``PHAGOMPI_PLAIN_EXIT`` -- ``1``: a multi-rank run stopped by a signal exits with status 4
+  on every rank instead of through ``MPI_Abort(4)`` (srun returns the ranks' status, but 137
+  after an abort); ``jobs/launch.sh`` sets it for srun.
 """
 
 from __future__ import annotations
@@ -54,3 +57,9 @@ def transfer():
     """The redistribution of the distributed transforms: ``$PHAGOMPI_TRANSFER``, else
     ``auto`` (checked and resolved by :func:`phagompi.core.fft.transfer_method`)."""
     return os.environ.get("PHAGOMPI_TRANSFER", "auto")
+
+
+def plain_exit():
+    """True when ``PHAGOMPI_PLAIN_EXIT=1``: exit status 4 by a plain exit on every rank, not
+    through ``MPI_Abort`` (what srun needs; ``jobs/launch.sh`` sets it)."""
+    return os.environ.get("PHAGOMPI_PLAIN_EXIT") == "1"

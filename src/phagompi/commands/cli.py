@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 
 from mpi4py import MPI
 
+from phagompi import config
 from phagompi.commands import converge, plot, reduced, sweep
 from phagompi.commands.stateless import interruptible
 from phagompi.core.backend import DTYPES
@@ -296,7 +296,7 @@ def main(argv=None):
         check_paths(args)
         check_cache(args)
         status = args.func(args)
-        if status == 4 and comm.Get_size() > 1 and os.environ.get("PHAGOMPI_PLAIN_EXIT") != "1":
+        if status == 4 and comm.Get_size() > 1 and not config.plain_exit():
             # stopped by a signal, checkpoint written and files closed.  MPICH's mpirun, having
             # forwarded the signal, reports 0 for a plain exit; MPI_Abort hands the status to it
             # and to Open MPI's mpirun alike (both measured; each prints an abort notice).
