@@ -219,13 +219,13 @@ def refine_case(sweep, case, d, rc, comm):
     where = f"from {ckpt}" if ckpt else "from t = 0 (no checkpoint before the crossing)"
     print0(f"[sweep] {case.id}: {why} at dx {dx:.6g}: onto dx {fdx:.6g} "
            f"({'x'.join(map(str, fn))}) {where}", comm=comm)
-    if comm.Get_rank() == 0:
-        d.append_log(f"phagompi sweep: {why} at dx {dx:.6g}; refined onto dx {fdx:.6g} {where}")
     if ckpt:
         rc = resume_run(d.path, case.resumable + grid, checkpoint=ckpt, comm=comm)
     else:
         rc = run_scene(sweep.base_source, case.overrides + grid, d.path, overwrite=True,
                        comm=comm)
+    if comm.Get_rank() == 0:        # after the run: a run from t = 0 starts a new log
+        d.append_log(f"phagompi sweep: {why} at dx {dx:.6g}; refined onto dx {fdx:.6g} {where}")
     if comm.Get_rank() == 0 and rc == EXIT_UNSTABLE and stopped is not None:
         again = d.resolution().get("stopped_t")
         if again is not None and abs(again - stopped) <= SAME_TIME * stopped:
