@@ -40,6 +40,7 @@ def test_the_tail_is_the_energy_fraction_above_two_thirds_of_nyquist_on_every_ax
     # a vector: the components' energies add; a constant field has no fluctuation: 0
     u, v = (g.forward(waves(g, t)) for t in ([(0, 1, 1.0, 0)], [(0, 5, 1.0, 0)]))
     assert spectral_tails(g, [[u, v], [g.forward(0.3 + g.zeros())]]) == pytest.approx([0.5, 0.0])
+    g.close()
 
 
 def test_the_refined_grid_keeps_the_box_and_is_at_least_the_factor_finer():

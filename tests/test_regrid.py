@@ -54,6 +54,8 @@ def test_a_band_limited_state_is_the_same_function_on_the_new_grid(tmp_path_fact
         assert gn.norm_inf(gn.backward(s) - want) < 1e-13
         compared += gn.comm.allreduce(want.size)
     assert compared == 2 * math.prod(new)     # every point of the new grid, on every rank
+    go.close()
+    gn.close()
 
 
 def test_the_old_grids_nyquist_mode_becomes_its_trigonometric_interpolant(tmp_path_factory):
@@ -67,6 +69,8 @@ def test_the_old_grids_nyquist_mode_becomes_its_trigonometric_interpolant(tmp_pa
         2 * math.pi * 10 * gn.coordinates()[0] / gn.lengths[0]))])
     back = load_resampled(path, go, ["u0"], gn.shape)[0]
     assert go.norm_inf(go.backward(back) - field(go)) < 1e-13
+    go.close()
+    gn.close()
 
 
 SMALL = ["cell.radius=5", "particles.0.radius=2", "cell.center=[12.8,12.8,11.0]",

@@ -1,0 +1,22 @@
+#!/bin/bash
+# The uptake diagram (Fig. 2C) case by case, each bead in a box that fits it, at dx 0.8, with
+# the settled stop and the resolution monitor (docs/reproduction.md, "Fig. 2C").  Every finished
+# case goes into the committed table (--table), which later runs skip: run it again anywhere.
+#   bash benchmarks/uptake_diagram.sh TABLE OUT CASE...     (case indices of `phagompi sweep
+#   uptake-diagram --dry-run`; SETTLE=0.02 by default)
+set -u
+table=$1; out=$2; shift 2
+settle=${SETTLE:-0.02}
+export OMP_NUM_THREADS=1
+for i in "$@"; do
+  r=$(( i % 10 + 2 ))                      # particles.0.radius 2..11, the inner loop
+  if [ $r -le 5 ]; then box="[48,48,56]"; c="[19.2,19.2,17.6]"
+  elif [ $r -le 8 ]; then box="[48,48,64]"; c="[19.2,19.2,17.6]"
+  else box="[56,56,72]"; c="[22.4,22.4,18.4]"; fi
+  .venv/bin/phagompi sweep uptake-diagram --case "$i" --table "$table" --refine 1 \
+    --out "$out/box${box//[^0-9]/-}-settle$settle" --set "grid.n=$box" --set grid.dx=0.8 \
+    --set "cell.center=$c" --set time.t_end=1500 --set time.settle_err=$settle \
+    --set numerics.reference_dt=0.02 --set output.tail_threshold=${THRESHOLD:-5e-3} \
+    > "$out/case$i.log" 2>&1
+  echo "case $i: exit $? $(date +%H:%M:%S)"
+done
