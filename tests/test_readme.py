@@ -50,14 +50,13 @@ def readme_commands():
 
 
 def phagompi_argv(words):
-    """The argv a README line hands to phagompi (the slurm script's SCENE OUT ARGS as
+    """The argv a README line hands to phagompi (the slurm script's SCENE --out OUT ARGS as
     ``run SCENE --out OUT ARGS``), or None for a line without phagompi."""
     for i, w in enumerate(words):
         if w.endswith("bin/phagompi") or w == "phagompi":
             return words[i + 1:]
         if w.endswith("jobs/long-run.slurm"):
-            scene, out, *rest = words[i + 1:]
-            return ["run", scene, "--out", out, *rest]
+            return ["run", *words[i + 1:]]
     return None
 
 
