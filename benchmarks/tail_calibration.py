@@ -3,10 +3,8 @@ monitor"): for each study of benchmarks/tail_calibration.sh, each grid's worst s
 over its run (the maximum of the tail_* columns of its observables.csv) beside the space error
 of A that `phagompi converge` measured for it (its converge.csv: the geometric bound where the
 command gives one (spectral convergence), else the Richardson estimate, else the difference to
-the finest grid).  A study
-without a reference measured the overlap: its errors are divided by the A_full of the study's
-scene on its coarsest grid (computed here through the reference cache), the error of A at a
-fixed A_full.
+the finest grid).  A study without a reference measured the overlap: its errors are divided by
+the scene's A_full (A_FULL), the error of A at a fixed A_full.
 
     .venv/bin/python benchmarks/tail_calibration.py OUT [PLOT.png]
 """
@@ -18,25 +16,24 @@ import sys
 import tomllib
 from pathlib import Path
 
-from mpi4py import MPI
-
 from phagompi.io.rundir import observables_arrays
-from phagompi.runs.reference import a_full
-from phagompi.setup.scene import load_scene
+
+
+#: A_full of the reference-free studies' scenes at dx 0.8 (docs/benchmarks.md and
+#: docs/convergence.md: each scene's own reference run; for the small bead at alpha 8, whose
+#: reference does not finish at dx 0.8, its overlap at 25 s on the finest grid, which is at most
+#: A_full, so that its errors are over-, not underestimated)
+A_FULL = {"fig2-a4": 863.122, "fig2-a8": 862.699, "prolate-tip": 256.364, "small-a8": 76.16}
 
 
 def study_a_full(study):
-    """None for a study with a reference (its A is normalised already), else the A_full of
-    its scene on its coarsest grid."""
+    """None for a study with a reference (its A is normalised already), else the A_full its
+    overlap errors are divided by."""
     definition = json.loads((Path(study) / "converge.json").read_text())
     raw = tomllib.loads(definition["scene"])
     if raw["numerics"]["reference"] != "none":
         return None
-    dx, n = definition["spacings"][0]
-    raw["numerics"]["reference"] = "auto"
-    raw["grid"] = {"n": n, "dx": dx}
-    scene = load_scene(raw)
-    return a_full(scene, 0, MPI.COMM_SELF, log=print)["A_full"]
+    return A_FULL[Path(study).name]
 
 
 def worst_tail(run):
@@ -67,7 +64,7 @@ def rows_of(study):
         full = study_a_full(study)
         with open(table, newline="") as f:
             for r in csv.DictReader(f):
-                if r["quantity"] != "A":
+                if r["quantity"] not in ("A", "overlap"):
                     continue
                 dx = num(r["dx"])
                 run = next(p for p in study.iterdir() if p.is_dir() and p.name.startswith("dx")

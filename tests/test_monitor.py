@@ -90,7 +90,7 @@ def test_the_monitor_keeps_the_worst_tail_and_warns_once():
         mon(sim)
     assert len(warned) == 1 and "under-resolves p at t = 1 s" in warned[0]
     assert mon.worst == (8e-3, "p", 2.0)
-    assert "ABOVE the threshold" in mon.summary() and "estimated at most 2.0e-03" in mon.summary()
+    assert "ABOVE the threshold" in mon.summary() and "estimated at most 8.0e-03" in mon.summary()
     mon.seed([{"t": -1.0, "tail_rho": 0.5, "tail_p": math.nan}])     # a resume's earlier rows
     assert mon.worst == (0.5, "rho", -1.0)
 

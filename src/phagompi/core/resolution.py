@@ -22,7 +22,7 @@ from phagompi.core import comm as _comm
 TAIL_CUTOFF = 2.0 / 3.0
 #: the calibration (docs/convergence.md, "The resolution monitor, calibrated"): on every
 #: calibration grid the space error of A was at most this times the run's worst spectral tail
-TAIL_ERROR_FACTOR = 0.25
+TAIL_ERROR_FACTOR = 1.0
 #: the default ``output.tail_threshold``: a run whose tails stay below it has a space error of
 #: A within 1e-3 by that calibration
 TAIL_THRESHOLD = 1e-3 / TAIL_ERROR_FACTOR
