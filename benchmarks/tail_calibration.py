@@ -24,6 +24,10 @@ from phagompi.io.rundir import observables_arrays
 #: reference does not finish at dx 0.8, its overlap at 25 s on the finest grid, which is at most
 #: A_full, so that its errors are over-, not underestimated)
 A_FULL = {"fig2-a4": 863.122, "fig2-a8": 862.699, "prolate-tip": 256.364, "small-a8": 76.16}
+#: lone runs whose space error another study measured: (error of A, where): the alpha 8 Fig. 2
+#: study of docs/convergence.md (its geometric bounds, same box, 20 s, each grid's A_full)
+KNOWN = {"fig2-a8-dx0.8": (4.0e-3, "bound, alpha 8 study"),
+         "fig2-a8-dx0.64": (1.1e-3, "bound, alpha 8 study")}
 
 
 def study_a_full(study):
@@ -83,7 +87,10 @@ def rows_of(study):
     elif (study / "observables.csv").exists():
         (tail, field, tt), t_end = worst_tail(study)
         status = (study / "run.status").read_text().strip()
-        out.append((study.name, math.nan, "-", tail, field, tt, t_end, math.nan, status))
+        err, kind = KNOWN.get(study.name, (math.nan, status))
+        grid = tomllib.loads((study / "scene.toml").read_text())["grid"]
+        n = "x".join(map(str, grid["n"])) if isinstance(grid["n"], list) else str(grid["n"])
+        out.append((study.name, float(grid["dx"]), n, tail, field, tt, t_end, err, kind))
     return out
 
 
@@ -102,11 +109,17 @@ def main(root, plot=None):
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(6, 4.2))
-        for label in dict.fromkeys(r[0] for r in rows):
-            pts = [(r[3], r[7]) for r in rows if r[0] == label and math.isfinite(r[7]) and r[7] > 0]
+        def scene(name):
+            return name.split("-dx")[0]
+        for label in dict.fromkeys(scene(r[0]) for r in rows):
+            pts = sorted((r[3], r[7]) for r in rows
+                         if scene(r[0]) == label and math.isfinite(r[7]) and r[7] > 0)
             if pts:
                 ax.loglog(*zip(*pts), "o-", label=label)
+        lo = min(r[3] for r in rows if r[3] > 0)
+        ax.loglog([lo, 0.05], [lo, 0.05], color="0.6", lw=0.8, label="error = 1.0 x tail")
         ax.axhline(1e-3, color="k", lw=0.8, ls="--")
+        ax.axvline(1e-3, color="k", lw=0.8, ls=":", label="default threshold")
         ax.set_xlabel("worst spectral tail over the run (energy above 2/3 Nyquist)")
         ax.set_ylabel("space error of A")
         ax.legend(fontsize=8)
