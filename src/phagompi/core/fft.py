@@ -19,7 +19,7 @@ Three engines with one small interface (``shape``, ``global_shape``, ``local_sli
 Plans are made with FFTW_ESTIMATE unless the grid asks for a measuring planner
 (``$PHAGOMPI_PLANNER``): then FFTW's wisdom is imported from the private cache before planning
 and exported after (:func:`wisdom_files`), so that the measurement is paid once per size and
-rank layout and a later plan is the wisdom's (issue 24: at 256^3, 1 rank, MEASURE took 21 %
+rank layout and a later plan is the wisdom's (measured: at 256^3, 1 rank, MEASURE took 21 %
 off a transform pair; at 128^3 nothing, hence off by default).
 
 Every forward transform is normalised so that ``u_hat[0,0,0]`` is the mean of ``u``; backward

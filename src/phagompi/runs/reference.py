@@ -346,7 +346,7 @@ def run_reference(ref, comm, log, main_rhs=None, signals=None):
                          f"not fit in the box {list(grid.lengths)} um; enlarge grid.n")
     body = model.bodies[0]
     V0 = grid.integral(tanh_sphere(grid, problem.cell_center, rc, ref["model"]["D_rho"]))
-    # the particle already excluded (issue 22 item 2): the shell starts near V0, not V0 plus
+    # the particle already excluded: the shell starts near V0, not V0 plus
     # the particle's volume, whose excess mu E made delta = 1/2 + mu E about 850 for r_p 10 at
     # mu 0.2 (non-finite within 0.1 s at every step tried)
     rho = tanh_sphere(grid, problem.cell_center, r_out, ref["model"]["D_rho"]) * (1.0 - body.Phi)

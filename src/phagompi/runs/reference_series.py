@@ -13,7 +13,7 @@ def same_time(t1, t2, dt1):
     the same time: within SAME_TIME of the later one plus one step ``dt1`` (the finite check
     runs after each step, so each time is known to a step).  Measured: the model's own blow-up
     (alpha 8, r_p 5, grid [48, 48, 64] at dx 0.8, `pixel` fields, the reference started one
-    particle volume above V0; issue 22 item 1) at t = 23.12 s at dt 0.02 and 23.08 s at dt 0.01
+    particle volume above V0) at t = 23.12 s at dt 0.02 and 23.08 s at dt 0.01
     (0.17 % apart); a step-size one (the demo's reference) at 4.0 s at dt 0.8 and 2.8 s at dt
     0.4 (30 % apart; 3.2 s and 2.0 s with the former start: it takes a few steps, whatever
     their size).  2 % lies a factor of about 10 from each."""

@@ -1,6 +1,6 @@
 """Work-precision study of the time schemes on whole runs (``phagompi bench wp``).
 
-Scenes (issue 13): the built-in ``demo`` (r_c 10 cell, r_p 3 bead, alpha 4, box 32 um) to
+Scenes: the built-in ``demo`` (r_c 10 cell, r_p 3 bead, alpha 4, box 32 um) to
 t = 30 s at dx 0.8 (40^3), and an r_c 14 / r_p 10 engulfment (the ``sphere`` scene in a
 56x56x72 box at dx 0.8, cell centre [22.4, 22.4, 18.4]) to t = 100 s.  For each: a reference
 (the demo's: ETDRK2 at a small dt, its own error estimated by Richardson against twice that dt,

@@ -1,4 +1,4 @@
-"""The relaxed static fields, cached (``$PHAGOMPI_CACHE/static/``, issue 24 item 6).
+"""The relaxed static fields, cached (``$PHAGOMPI_CACHE/static/``).
 
 A body's static field (its relaxation: 200 steps of two transforms at the defaults) cost a
 256^3 run as much as 50 steps before the first one.  It depends only on what

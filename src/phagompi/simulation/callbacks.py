@@ -180,7 +180,7 @@ def locate_rho(sim):
 class RangeCheck:
     """Action: rho's range (:func:`rho_out_of_range`) after a step, between the observables
     rows: an adaptive step that collapses while rho blows up locally reaches no row (measured,
-    issue 22: alpha 8, r_p 5 without a reference, the step fell from 0.1 s to 4e-5 s at t = 170
+    alpha 8, r_p 5 without a reference: the step fell from 0.1 s to 4e-5 s at t = 170
     s, 4485 steps in 0.17 s, rho near 2e16 at the bead surface, still finite)."""
 
     def __call__(self, sim):
