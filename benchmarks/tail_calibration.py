@@ -6,7 +6,12 @@ command gives one (spectral convergence), else the Richardson estimate, else the
 the finest grid).  A study without a reference measured the overlap: its errors are divided by
 the scene's A_full (A_FULL), the error of A at a fixed A_full.
 
-    .venv/bin/python benchmarks/tail_calibration.py OUT [PLOT.png]
+    .venv/bin/python benchmarks/tail_calibration.py OUT [PLOT.png]        # from the studies
+    .venv/bin/python benchmarks/tail_calibration.py --csv docs/data/tail-calibration.csv [PLOT.png]
+
+The first form also writes OUT/tail-calibration.csv (scene, dx, worst tail, space error of A,
+its kind): the committed docs/data/tail-calibration.csv is that table, which the second form
+prints and plots again without the studies.
 """
 
 import csv
@@ -94,23 +99,51 @@ def rows_of(study):
     return out
 
 
+def scene(name):
+    return name.split("-dx")[0]
+
+
+def write_csv(rows, path):
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["scene", "dx", "worst_tail", "space_error_A", "error_kind"])
+        for label, dx, _, tail, _, _, _, err, kind in rows:
+            w.writerow([scene(label), f"{dx:.4g}", f"{tail:.3g}",
+                        f"{err:.3g}" if math.isfinite(err) else "", kind])
+
+
+def read_csv(path):
+    """The rows of a written table, as rows_of gives them (grid and times unknown)."""
+    with open(path, newline="") as f:
+        return [(r["scene"], float(r["dx"]), "-", float(r["worst_tail"]), "-", math.nan,
+                 math.nan, num(r["space_error_A"]), r["error_kind"]) for r in csv.DictReader(f)]
+
+
 def main(root, plot=None):
-    rows = []
-    for study in sorted(Path(root).iterdir()):
-        if study.is_dir():
-            rows += rows_of(study)
-    print("| study | dx | grid | worst tail (field, t) | run to | space error of A (kind) |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for label, dx, n, tail, field, tt, t_end, err, kind in rows:
-        print(f"| {label} | {dx:.4g} | {n} | {tail:.2e} ({field}, {tt:g} s) | {t_end:g} s | "
-              f"{err:.2e} ({kind}) |")
+    if root == "--csv":
+        root, plot = plot, None if len(sys.argv) < 4 else sys.argv[3]
+        rows = read_csv(root)
+        print("| scene | dx | worst tail | space error of A | error from |")
+        print("| --- | --- | --- | --- | --- |")
+        for label, dx, _, tail, _, _, _, err, kind in rows:
+            shown = f"{err:.2e}" if math.isfinite(err) else "-"
+            print(f"| {label} | {dx:.4g} | {tail:.2e} | {shown} | {kind} |")
+    else:
+        rows = []
+        for study in sorted(Path(root).iterdir()):
+            if study.is_dir():
+                rows += rows_of(study)
+        print("| study | dx | grid | worst tail (field, t) | run to | space error of A (kind) |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        for label, dx, n, tail, field, tt, t_end, err, kind in rows:
+            print(f"| {label} | {dx:.4g} | {n} | {tail:.2e} ({field}, {tt:g} s) | {t_end:g} s | "
+                  f"{err:.2e} ({kind}) |")
+        write_csv(rows, Path(root) / "tail-calibration.csv")
     if plot:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(6, 4.2))
-        def scene(name):
-            return name.split("-dx")[0]
         for label in dict.fromkeys(scene(r[0]) for r in rows):
             pts = sorted((r[3], r[7]) for r in rows
                          if scene(r[0]) == label and math.isfinite(r[7]) and r[7] > 0)

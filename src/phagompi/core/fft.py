@@ -120,7 +120,7 @@ def _fits(a, ref, ref_address=None):
     return (a.ctypes.data - ref_address) % ALIGN == 0
 
 
-class _PFFTShapes:
+class PFFTShapes:
     """Shapes and slices of a PFFT plan (the interface the grid reads)."""
 
     def shape(self, forward_output=True):
@@ -168,7 +168,7 @@ def plan_transfers(pfft, method):
             for i, t in enumerate(pfft.transfer)]
 
 
-class FFTWEngine(_PFFTShapes):
+class FFTWEngine(PFFTShapes):
     """An unpadded PFFT plan run without mpi4py-fft's copies (module docstring)."""
 
     name = "fftw"
@@ -285,7 +285,7 @@ class FFTWEngine(_PFFTShapes):
         return out
 
 
-class PaddedEngine(_PFFTShapes):
+class PaddedEngine(PFFTShapes):
     """A 3/2-padded PFFT plan through mpi4py-fft's own calls (they truncate and pad), with
     the redistributions of ``$PHAGOMPI_TRANSFER``: for ``packed`` the plan's forward and
     backward are made again as mpi4py-fft makes them (``Transform`` of the serial stages, the

@@ -32,9 +32,11 @@ import numpy
 from phagompi import config
 from phagompi.core import comm as _comm
 from phagompi.core.backend import Backend, get_backend, real_and_complex, set_threads
-from phagompi.core.kernels import jit
+from phagompi.core.basis import SCALAR, Basis
 from phagompi.core.fft import FFTWEngine, PaddedEngine, SerialEngine, make_pfft
+from phagompi.core.mirror import MirrorEngine, SerialMirrorEngine
 from phagompi.core.placement import Recycler
+from phagompi.core.reductions import Reductions
 
 _LIVE = weakref.WeakSet()
 
@@ -93,7 +95,7 @@ class Layout:
         return self.dx[0] * self.dx[1] * self.dx[2]
 
 
-class Grid:
+class Grid(Reductions):
     """A periodic box distributed over the ranks of ``comm``.
 
     Parameters
@@ -110,10 +112,12 @@ class Grid:
         gives repeatable plans); a measuring one keeps its plans as wisdom in the cache
         (:func:`phagompi.core.fft.make_pfft`).
     threads : FFTW and numexpr threads per rank (default: $PHAGOMPI_THREADS, else 1).
+    symmetry : "none" (default), "x" or "xy": the mirrored axes (:mod:`.basis`); ``shape``
+        and ``dx`` stay the full box's, the arrays hold the kept points.
     """
 
     def __init__(self, shape, dx, comm=None, dtype="float64", decomposition="pencil",
-                 dealias="none", backend="numpy", planner=None, threads=None):
+                 dealias="none", backend="numpy", planner=None, threads=None, symmetry="none"):
         self.comm = _comm.COMM_WORLD if comm is None else comm
         self.shape = _three(shape, "grid.n", int)
         if min(self.shape) < 4:
@@ -122,6 +126,8 @@ class Grid:
         if min(self.dx) <= 0 or not all(numpy.isfinite(self.dx)):
             raise ValueError(f"grid.dx = {dx!r}: must be positive and finite")
         self.lengths = tuple(n * h for n, h in zip(self.shape, self.dx))
+        #: the basis of each axis: transforms, wavenumbers, parities, weights
+        self.basis = Basis(self.shape, self.dx, symmetry)
         self.dtype_name = dtype
         self.real_dtype, self.complex_dtype = real_and_complex(dtype)
         if dealias not in DEALIAS_MODES:
@@ -145,11 +151,15 @@ class Grid:
         if self.backend.name == "cupy" and self.comm.Get_size() != 1:
             raise ValueError("numerics.backend = 'cupy' runs on one rank; "
                              f"this run has {self.comm.Get_size()}")
+        if self.basis.mirrored and (dealias == "3/2" or self.backend.name != "numpy"):
+            raise ValueError(f"grid.symmetry = {self.basis.name!r} runs on the CPU without 3/2 "
+                             "padding: set grid.symmetry = 'none', or numerics.dealias = 'none' "
+                             "or '2/3' and numerics.backend = 'numpy'")
         self._fft, self._fft_pad = self._make_engines(decomposition, planner)
         if self.backend.name == "numpy":
             set_threads(self.threads)
 
-        self.real = Layout(self.shape, self.dx, tuple(self._fft.shape(False)),
+        self.real = Layout(self.basis.shape, self.dx, tuple(self._fft.shape(False)),
                            tuple(self._fft.local_slice(False)))
         self.spectral_shape = tuple(self._fft.global_shape(True))
         self.spectral_local_shape = tuple(self._fft.shape(True))
@@ -173,6 +183,15 @@ class Grid:
     def _make_engines(self, decomposition, planner):
         """(unpadded engine, padded engine or None) for this backend and dealiasing mode."""
         pad = self.dealias == "3/2"
+        if self.basis.mirrored:
+            try:
+                return MirrorEngine(make_pfft(self.comm, self.basis.shape, self.real_dtype,
+                                              decomposition, planner, None, False, self.threads),
+                                    self.basis, threads=self.threads), None
+            except ImportError:
+                if self.comm.Get_size() != 1:
+                    raise
+                return SerialMirrorEngine(self.basis, self.real_dtype), None
         if self.backend.name == "numpy":
             try:
                 # the padded plan cannot collapse axes; both plans must share one spectral pencil
@@ -231,7 +250,8 @@ class Grid:
                 f"{'x'.join(f'{h:g}' for h in self.dx)} um, box "
                 f"{'x'.join(f'{L:g}' for L in self.lengths)} um, {self.size} rank(s) as "
                 f"{'x'.join(map(str, procs))}, {self.dtype_name}, {self.backend.name} "
-                f"({self._fft.name}, {self.threads} thread(s) per rank), dealias {self.dealias}")
+                f"({self._fft.name}, {self.threads} thread(s) per rank), dealias {self.dealias}"
+                + (f", symmetry {self.basis.describe()}" if self.basis.mirrored else ""))
 
     # ------------------------------------------------------------------ arrays
     def zeros(self, layout=None):
@@ -320,48 +340,48 @@ class Grid:
     # ------------------------------------------------------------------ transforms
     # ``overwrite_input=True`` lets FFTW work in the input array itself (it is destroyed):
     # for scratch arrays only; without it inputs are preserved.
-    def forward(self, u, out=None, overwrite_input=False):
+    # ``parity`` (mirrored axes only, :mod:`.basis`): the field's, SCALAR by default.
+    def forward(self, u, out=None, overwrite_input=False, parity=None):
         """Spectral coefficients of the physical-layout array ``u`` (2/3 mask applied)."""
         out = self.empty_spectral() if out is None else out
         if self._fft_pad is not None:
             return self._fft_pad.forward(u, out, overwrite_input)
-        return self._fft.forward(u, out, overwrite_input, mask=self._forward_mask)
+        return self._fft.forward(u, out, overwrite_input, mask=self._forward_mask,
+                                 **self._parity(parity))
 
-    def backward(self, u_hat, out=None, overwrite_input=False):
+    def backward(self, u_hat, out=None, overwrite_input=False, parity=None):
         """Physical-layout values of ``u_hat`` (on the padded grid when dealias = 3/2)."""
         out = self.empty(self.physical) if out is None else out
         fft = self._fft_pad if self._fft_pad is not None else self._fft
-        return fft.backward(u_hat, out, overwrite_input)
+        return fft.backward(u_hat, out, overwrite_input, **self._parity(parity))
 
-    def forward_real(self, u, out=None, overwrite_input=False):
+    def forward_real(self, u, out=None, overwrite_input=False, parity=None):
         """Spectral coefficients of an array on the unpadded real layout (no mask)."""
         out = self.empty_spectral() if out is None else out
-        return self._fft.forward(u, out, overwrite_input)
+        return self._fft.forward(u, out, overwrite_input, **self._parity(parity))
 
-    def backward_real(self, u_hat, out=None, overwrite_input=False):
+    def backward_real(self, u_hat, out=None, overwrite_input=False, parity=None):
         """Values of ``u_hat`` on the unpadded real layout (for output and checkpoints)."""
         out = self.empty(self.real) if out is None else out
-        return self._fft.backward(u_hat, out, overwrite_input)
+        return self._fft.backward(u_hat, out, overwrite_input, **self._parity(parity))
+
+    def _parity(self, parity):
+        if not self.basis.mirrored:
+            return {}
+        return {"parity": SCALAR if parity is None else tuple(parity)}
 
     # ------------------------------------------------------------------ wavenumbers
     def _build_wavenumbers(self):
-        ks, ks_odd, masks = [], [], []
+        ks, ks_odd, masks, weights = [], [], [], []
         for axis in range(3):
-            n, L = self.shape[axis], self.lengths[axis]
-            if axis == 2:
-                m = numpy.arange(n // 2 + 1, dtype=numpy.float64)
-            else:
-                m = numpy.fft.fftfreq(n, 1.0 / n)
-            k = 2.0 * numpy.pi / L * m
-            k_odd = k.copy()
-            if n % 2 == 0:
-                k_odd[numpy.abs(m) == n // 2] = 0.0  # odd derivatives of the Nyquist mode vanish
             sl = self.spectral_slices[axis]
             shape = [1, 1, 1]
             shape[axis] = sl.stop - sl.start
+            k, k_odd = self.basis.wavenumbers(axis)
             ks.append(self.backend.from_host(k[sl].reshape(shape).astype(self.real_dtype)))
             ks_odd.append(self.backend.from_host(k_odd[sl].reshape(shape).astype(self.real_dtype)))
-            masks.append((numpy.abs(m[sl]) < n / 3.0).reshape(shape))
+            masks.append(self.basis.dealias_mask(axis)[sl].reshape(shape))
+            weights.append(self.basis.spectral_weights(axis)[sl].reshape(shape))
         #: wavenumbers of the local spectral pencil, 1/micron, broadcastable
         self.k = tuple(ks)
         #: the same with the Nyquist modes zeroed, for first derivatives
@@ -371,80 +391,25 @@ class Grid:
         # the 2/3 rule and the 1/N of the forward transform, applied in one pass
         self._forward_mask = (self.backend.from_host((mask * self._fft.scale).astype(self.real_dtype))
                               if self.dealias == "2/3" else None)
-        # rfft stores modes 1..N/2-1 of the last axis once for the pair (m, -m): weight 2
-        w = numpy.full(self.shape[2] // 2 + 1, 2.0)
-        w[0] = 1.0
-        if self.shape[2] % 2 == 0:
-            w[-1] = 1.0
-        sl = self.spectral_slices[2]
-        self._hermitian_weight = self.backend.from_host(w[sl].reshape(1, 1, -1))
-        self._hermitian_weight_1d = numpy.ascontiguousarray(w[sl], dtype=numpy.float64)
+        #: the full box's modes each stored coefficient stands for (Parseval's sums): the
+        #: product over the axes, broadcastable, and the last axis's alone
+        w = weights[2] if not self.basis.mirrored else weights[0] * weights[1] * weights[2]
+        self.mode_weights = self.backend.from_host(w)
+        self.mode_weights_last = numpy.ascontiguousarray(weights[2].ravel(), dtype=numpy.float64)
+        #: the full box's points each kept point stands for over the local (x, y) (mirrored
+        #: axes; None on the full box)
+        rw = [self.basis.real_weights(a)[self.real.slices[a]] for a in (0, 1)]
+        self.point_weights = (numpy.multiply.outer(rw[0], rw[1]) if self.basis.mirrored
+                             else None)
+        self._derivatives = {}
 
-    # ------------------------------------------------------------------ reductions
-    def sum(self, a):
-        """Global sum of a local array (float64 accumulation)."""
-        local = float(self.xp.sum(a, dtype=numpy.float64))
-        return self.comm.allreduce(local, op=_comm.SUM)
-
-    def integral(self, a, layout=None):
-        """Global integral of a physical-layout array, micron^3 times its unit."""
-        layout = self.physical if layout is None else layout
-        return self.sum(a) * layout.cell_volume
-
-    def mean(self, a, layout=None):
-        layout = self.physical if layout is None else layout
-        n = layout.global_shape[0] * layout.global_shape[1] * layout.global_shape[2]
-        return self.sum(a) / n
-
-    def min(self, a):
-        return self.comm.allreduce(float(self.xp.min(a)), op=_comm.MIN)
-
-    def max(self, a):
-        return self.comm.allreduce(float(self.xp.max(a)), op=_comm.MAX)
-
-    def norm_inf(self, a):
-        """max |a| over the whole box."""
-        return self.comm.allreduce(float(self.xp.max(self.xp.abs(a))), op=_comm.MAX)
-
-    def norm2(self, a, layout=None):
-        """L2 norm sqrt(Int a^2 dV) over the box."""
-        return self.integral(a * a, layout) ** 0.5
-
-    def spectral_integrals(self, *u_hats):
-        """The integrals over the box of the fields whose spectral coefficients are given
-        (their mean, the k = 0 coefficient, times the box volume), in one reduction."""
-        owner = all(sl.start == 0 for sl in self.spectral_slices)
-        local = [float(u[0, 0, 0].real) if owner else 0.0 for u in u_hats]
-        # one rank holds k = 0, the others add zeros: the sum is exact on any rank count
-        total = self.comm.allreduce(local, op=_comm.sum_each) if self.size > 1 else local
-        return [m * self.volume for m in total]
-
-    def spectral_sum_squares(self, u_hat):
-        """sum over all modes of |u_hat|^2 (= mean of u^2 by Parseval), Hermitian pairs counted.
-
-        With compiled loops (engine numba, complex128) one pass of
-        :func:`phagompi.core.kernels.jit.weighted_sum_squares` (the adaptive step makes five
-        sums a step; in C order, so the same value as numpy's to round-off, not the same bits);
-        otherwise the weighted squares ``w (re^2 + im^2)`` go into two real arrays kept for the
-        next call and numpy sums them."""
-        xp = self.xp
-        if self.backend.engine == "numba":     # one compiled pass (round-off, not the bits)
-            local = jit.weighted_sum_squares(u_hat, self._hermitian_weight_1d)
-            if local is not None:
-                return self.comm.allreduce(local, op=_comm.SUM)
-        re, im = u_hat.real, u_hat.imag
-        held = getattr(self, "_squares", None)
-        if held is None or held[0].shape != re.shape or held[0].dtype != re.dtype:
-            held = self._squares = (xp.empty(re.shape, re.dtype), xp.empty(re.shape, re.dtype))
-        a, b = held
-        xp.multiply(re, re, out=a)
-        xp.multiply(im, im, out=b)
-        xp.add(a, b, out=a)
-        xp.multiply(self._hermitian_weight, a, out=a)
-        local = float(xp.sum(a, dtype=numpy.float64))
-        return self.comm.allreduce(local, op=_comm.SUM)
-
-    def all_finite(self, a):
-        """True on every rank when ``a`` is finite on every rank."""
-        ok = bool(self.xp.all(self.xp.isfinite(a)))
-        return self.comm.allreduce(ok, op=_comm.LAND)
+    def derivative_factors(self, parity=SCALAR):
+        """The three factors that give the spectral derivatives of a field of ``parity``
+        (``i k`` with the Nyquist modes zeroed on a periodic box; on a mirrored axis ``-k`` for
+        an even field and ``+k`` for an odd one: :mod:`.basis`)."""
+        key = tuple(parity) if self.basis.mirrored else SCALAR
+        if key not in self._derivatives:
+            self._derivatives[key] = tuple(
+                (self.basis.derivative_sign(a, key) * self.k_odd[a]).astype(self.complex_dtype)
+                for a in range(3))
+        return self._derivatives[key]

@@ -5,7 +5,9 @@ module, so they run unchanged on every backend and every decomposition.  Convent
 
 * ``gradient`` uses ``i k`` with the Nyquist mode of each even axis set to zero (the
   derivative of a real field's Nyquist mode is not representable), ``laplacian`` uses ``-|k|^2``
-  with the Nyquist modes kept;
+  with the Nyquist modes kept; on mirrored axes the grid's derivative factors of the field's
+  parity (:mod:`.basis`): the gradient of a scalar is a vector (component j odd in axis j),
+  the divergence of such a vector a scalar;
 * ``helmholtz_solve(rhs_hat, a, b)`` solves ``(a - b Laplacian) u = rhs`` exactly, the implicit
   step of every diffusion term (``a > 0`` or the mean mode is left as ``rhs/a``);
 * ``diffusion_propagator(D, dt)`` is ``exp(-D |k|^2 dt)``, the exact diffusion step.
@@ -13,6 +15,7 @@ module, so they run unchanged on every backend and every decomposition.  Convent
 
 from __future__ import annotations
 
+from phagompi.core.basis import VECTOR
 from phagompi.core.kernels import jit
 
 
@@ -22,8 +25,9 @@ class Operators:
     def __init__(self, grid):
         self.grid = grid
         self.xp = grid.xp
-        kx, ky, kz = grid.k_odd
-        self._ik = (1j * kx, 1j * ky, 1j * kz)
+        self._ik = grid.derivative_factors()
+        # d_j of component j of a vector (its parity VECTOR[j])
+        self._ik_div = tuple(grid.derivative_factors(VECTOR[j])[j] for j in range(3))
 
     @property
     def ik(self):
@@ -54,9 +58,9 @@ class Operators:
         g = self.grid
         out = tuple(g.empty() for _ in range(3)) if out is None else out
         scratch = self._spectral_scratch()
-        for o, ik in zip(out, self.ik):
+        for o, ik, parity in zip(out, self.ik, VECTOR):
             self.xp.multiply(ik, u_hat, out=scratch)
-            g.backward(scratch, o, overwrite_input=True)
+            g.backward(scratch, o, overwrite_input=True, parity=parity)
         return out
 
     def values_and_gradient(self, u_hat, out, grad_out):
@@ -71,8 +75,8 @@ class Operators:
         held = self._four_scratch() if g.backend.engine == "numba" else None
         if held is not None and jit.values_and_gradient(u_hat, self.ik, held):
             g.backward(held[0], out, overwrite_input=True)
-            for h, o in zip(held[1:], grad_out):
-                g.backward(h, o, overwrite_input=True)
+            for h, o, parity in zip(held[1:], grad_out, VECTOR):
+                g.backward(h, o, overwrite_input=True, parity=parity)
             return out, tuple(grad_out)
         return g.backward(u_hat, out), self.gradient(u_hat, out=grad_out)
 
@@ -89,8 +93,9 @@ class Operators:
     def divergence(self, v):
         """Spectral div v of a vector given by three physical-layout arrays."""
         g = self.grid
-        ikx, iky, ikz = self.ik
-        return ikx * g.forward(v[0]) + iky * g.forward(v[1]) + ikz * g.forward(v[2])
+        ikx, iky, ikz = self._ik_div
+        return (ikx * g.forward(v[0], parity=VECTOR[0]) + iky * g.forward(v[1], parity=VECTOR[1])
+                + ikz * g.forward(v[2], parity=VECTOR[2]))
 
     def laplacian(self, u_hat, out=None):
         """Laplacian of u on the physical layout."""

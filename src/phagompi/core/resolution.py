@@ -31,25 +31,24 @@ _WEIGHTS = weakref.WeakKeyDictionary()
 
 
 def tail_weights(grid):
-    """(band weights per axis, the last axis's Hermitian weights) of ``grid``'s local spectral
-    pencil, on its backend; made once per grid.  The band's last axis carries the Hermitian
-    weight (rfft stores the pair (m, -m) once: weight 2, but for m = 0 and the Nyquist mode)."""
+    """(band weights per axis, the last axis's weights, the first two axes' weights or None)
+    of ``grid``'s local spectral pencil, on its backend; made once per grid.  The weights count
+    the full box's modes each stored coefficient stands for (:meth:`Basis.spectral_weights`:
+    2 for the pairs (m, -m) stored once, on the last axis and on mirrored ones); the bands
+    carry them."""
     held = _WEIGHTS.get(grid)
     if held is None:
-        bands = []
+        bands, weights = [], []
         for axis in range(3):
             n, sl = grid.shape[axis], grid.spectral_slices[axis]
-            m = numpy.arange(n // 2 + 1) if axis == 2 else numpy.fft.fftfreq(n, 1.0 / n)
+            m = grid.basis.modes(axis)
             top = n / 3.0 if grid.dealias == "2/3" else n / 2.0
-            bands.append((numpy.abs(m[sl]) <= TAIL_CUTOFF * top).astype(numpy.float64))
-        n2, sl2 = grid.shape[2], grid.spectral_slices[2]
-        w = numpy.full(n2 // 2 + 1, 2.0)
-        w[0] = 1.0
-        if n2 % 2 == 0:
-            w[-1] = 1.0
-        w = numpy.ascontiguousarray(w[sl2])
-        held = (tuple(grid.backend.from_host(numpy.ascontiguousarray(b)) for b in
-                      (bands[0], bands[1], bands[2] * w)), grid.backend.from_host(w))
+            w = grid.basis.spectral_weights(axis)
+            bands.append(numpy.ascontiguousarray(((numpy.abs(m) <= TAIL_CUTOFF * top) * w)[sl]))
+            weights.append(numpy.ascontiguousarray(w[sl]))
+        put = grid.backend.from_host
+        held = (tuple(put(b) for b in bands), put(weights[2]),
+                (put(weights[0]), put(weights[1])) if grid.basis.mirrored else None)
         _WEIGHTS[grid] = held
     return held
 
@@ -59,7 +58,7 @@ def spectral_tails(grid, groups):
     whose energies add), all groups in one reduction; 0 for a constant field.  Two matrix-vector
     products per field (no full-size temporary but |u|^2)."""
     xp = grid.xp
-    (b0, b1, b2), w = tail_weights(grid)
+    (b0, b1, b2), w, w01 = tail_weights(grid)
     owner = all(sl.start == 0 for sl in grid.spectral_slices)
     local = []
     for group in groups:
@@ -67,7 +66,8 @@ def spectral_tails(grid, groups):
         for u in group:
             a = u.real * u.real
             a += u.imag * u.imag
-            total += float(xp.sum(a @ w))
+            total += (float(xp.sum(a @ w)) if w01 is None
+                      else float(w01[0] @ ((a @ w) @ w01[1])))
             band += float(b0 @ ((a @ b2) @ b1))
             if owner:
                 zero = float(a[0, 0, 0])

@@ -343,16 +343,20 @@ def _from_snapshot(directory, t, path):
 def _from_checkpoint(t, path):
     from mpi4py import MPI
 
+    from phagompi.core.basis import SCALAR, VECTOR
     from phagompi.core.grid import Grid
     from phagompi.io.checkpoint import load_arrays, read_header
 
     header = read_header(path)
     scene = json.loads(header["scene"])
     names = json.loads(header["fields"])
-    grid = Grid(scene["grid"]["n"], scene["grid"]["dx"], comm=MPI.COMM_SELF, dtype=header["dtype"])
+    grid = Grid(scene["grid"]["n"], scene["grid"]["dx"], comm=MPI.COMM_SELF, dtype=header["dtype"],
+                symmetry=scene["grid"].get("symmetry", "none"))
     try:
         state, _ = load_arrays(path, grid, names, [])
-        real = [grid.backend.to_host(grid.backward_real(s)) for s in state]
+        parities = (SCALAR, *VECTOR)       # rho, p: unfolded to the full box
+        real = [grid.basis.unfold(grid.backend.to_host(grid.backward_real(s, parity=c)), c)
+                for s, c in zip(state, parities)]
     finally:
         grid.close()
     p = numpy.stack(real[1:4]) if len(real) >= 4 else None

@@ -41,6 +41,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
+from phagompi.core.basis import SCALAR, VECTOR
 from phagompi.core.kernels import expressions, jit
 from phagompi.core.sbdf2 import Implicit
 from phagompi.core.timesteppers import Coupling, Rhs, relative_rms
@@ -54,6 +55,9 @@ _log = logging.getLogger("phagompi.kernels")
 
 #: real arrays :meth:`PhagocytosisModel.drift` holds (u, grad u, J(u))
 DRIFT_ARRAYS = 5
+
+#: the parity of each state component (rho, p_x, p_y, p_z) on mirrored axes
+STATE_PARITY = (SCALAR, *VECTOR)
 
 #: how the integrator may treat the volume constraint (``numerics.constraint``)
 CONSTRAINTS = ("implicit", "explicit")
@@ -304,7 +308,7 @@ class PhagocytosisModel:
         if work is None:
             work = WorkArrays(g, self.evolve_actin, 0)
         rho, grad_rho = self.ops.values_and_gradient(state[0], work.rho, work.grad)
-        p = ([g.backward(s, b) for s, b in zip(state[1:4], work.p)]
+        p = ([g.backward(s, b, parity=c) for s, b, c in zip(state[1:4], work.p, VECTOR)]
              if self.evolve_actin else None)
         return rho, grad_rho, p
 
@@ -322,7 +326,7 @@ class PhagocytosisModel:
             self._loop = None
             return False
         for i, a in enumerate(targets[:4]):
-            self.grid.forward(a, out[i], overwrite_input=True)
+            self.grid.forward(a, out[i], overwrite_input=True, parity=STATE_PARITY[i])
         if self.implicit_constraint:
             return self.grid.forward(targets[4], self.grid.recycled_spectral(),
                                      overwrite_input=True)
@@ -376,7 +380,7 @@ class PhagocytosisModel:
         g, v = self.grid, self._variables
         g.backend.evaluate(self._rho_text, v, out=scratch)
         if self.params.surface_tension_correction:
-            scratch += terms.surface_tension_correction(g, self.ops.ik, state[0], grad_rho,
+            scratch += terms.surface_tension_correction(g, state[0], grad_rho,
                                                         self._eps_rho, self.params.D_rho)
         g.forward(scratch, out[0], overwrite_input=True)
         if self.evolve_actin:
@@ -386,4 +390,4 @@ class PhagocytosisModel:
                     out[1 + i][...] = 0
                     continue
                 g.backend.evaluate(text, v, out=scratch)
-                g.forward(scratch, out[1 + i], overwrite_input=True)
+                g.forward(scratch, out[1 + i], overwrite_input=True, parity=VECTOR[i])

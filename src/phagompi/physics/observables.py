@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+from phagompi.core.basis import VECTOR
 from phagompi.core.resolution import spectral_tails
 
 
@@ -66,7 +67,7 @@ class Observables:
         volume = g.integral(rho)
         row = {"t": t, "volume": volume, "rho_min": g.min(rho), "rho_max": g.max(rho)}
         if model.evolve_actin:
-            pabs = xp.sqrt(sum(g.backward(s) ** 2 for s in state[1:4]))
+            pabs = xp.sqrt(sum(g.backward(s, parity=c) ** 2 for s, c in zip(state[1:4], VECTOR)))
             row["P"] = g.integral(pabs) / volume
         else:
             pabs = None

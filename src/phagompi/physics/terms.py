@@ -44,6 +44,7 @@ import string
 from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
+from phagompi.core.basis import SCALAR, flip
 from phagompi.core.kernels.expressions import fused_sum, variables as names_of
 
 COMPONENTS = ("x", "y", "z")
@@ -354,14 +355,15 @@ def double_well(rho, delta):
     return eval(text, {"__builtins__": {}}, {"rho": rho, "delta": delta})  # noqa: S307
 
 
-def surface_tension_correction(grid, ik, rho_hat, grad_rho, eps, D_rho):
+def surface_tension_correction(grid, rho_hat, grad_rho, eps, D_rho):
     """+D_rho c |grad rho|, c = -div(grad rho / |grad rho|), in the equivalent form
     D_rho (n.H.n - Lap rho): H the Hessian of rho, n = grad rho / |grad rho|_eps.
 
     The two agree wherever grad rho != 0 (c |grad rho| = n.H.n - Lap rho for a unit n);
     this one never differentiates n, whose spectral divergence rang and blew up (measured,
     docs/model.md).  Where |grad rho| << eps, n -> 0 and the term tends to -D_rho Lap rho.
-    Six backward transforms (the Hessian's components)."""
+    Six backward transforms (the Hessian's components; d_i d_j rho has the parity of rho
+    flipped along i and j)."""
     xp = grid.xp
     mag2 = grad_rho[0] ** 2 + grad_rho[1] ** 2 + grad_rho[2] ** 2
     inv = 1.0 / xp.sqrt(mag2 + eps ** 2)
@@ -369,7 +371,10 @@ def surface_tension_correction(grid, ik, rho_hat, grad_rho, eps, D_rho):
     out = None
     for i in range(3):
         for j in range(i, 3):
-            h = grid.backward(ik[i] * ik[j] * rho_hat)
+            parity = flip(SCALAR, i, j) if i != j else SCALAR
+            d_i = grid.derivative_factors(SCALAR)[i]
+            d_j = grid.derivative_factors(flip(SCALAR, i))[j]
+            h = grid.backward(d_i * d_j * rho_hat, parity=parity)
             w = n[i] * n[j] - 1.0 if i == j else 2.0 * n[i] * n[j]
             out = w * h if out is None else out + w * h
     return D_rho * out

@@ -140,8 +140,10 @@ def reference_scene(scene, index):
 
 def cache_key(ref):
     p = ref["particles"][0]
+    # the full box's key without grid.symmetry (the entries made before it existed)
+    grid = {k: v for k, v in ref["grid"].items() if k != "symmetry" or v != "none"}
     parts = {
-        "grid": ref["grid"], "model": ref["model"], "cell_radius": ref["cell"]["radius"],
+        "grid": grid, "model": ref["model"], "cell_radius": ref["cell"]["radius"],
         "numerics": {k: ref["numerics"][k] for k in ("dtype", "dealias", "reference_t_max",
                                                       "reference_dt", "static_init")},
         "particle": {k: p[k] for k in ("shape", "radius", "semi_axes", "length", "axis", "kappa",

@@ -32,7 +32,8 @@ class Problem:
 def make_grid(scene, comm=None):
     g, n = scene["grid"], scene["numerics"]
     return Grid(g["n"], g["dx"], comm=comm, dtype=n["dtype"], decomposition=n["decomposition"],
-                dealias=n["dealias"], backend=n["backend"], threads=n["threads"])
+                dealias=n["dealias"], backend=n["backend"], threads=n["threads"],
+                symmetry=g["symmetry"])
 
 
 def cell_center_of(scene, grid):

@@ -39,6 +39,7 @@ import sys
 from phagompi.core.comm import print0
 from phagompi.setup.geometry_checks import (cell_center, check_geometry, check_inside,
                                             check_reference_fits, half_extents, placed_bodies)
+from phagompi.setup.symmetry import check_symmetry
 from phagompi.setup.memory import check_memory
 from phagompi.setup.scene import SceneError
 
@@ -204,6 +205,7 @@ def preflight(scene, comm):
     check_backend(scene, comm.Get_size())
     check_time(scene)
     check_geometry(scene)
+    check_symmetry(scene)
     check_reference_fits(scene)
     nbytes = check_memory(scene, comm)
     warn_run_time(scene, comm)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from phagompi.core.errors import InputError
 from phagompi.core.backend import BACKENDS, DTYPES
+from phagompi.core.basis import SYMMETRIES
 from phagompi.core.fft import DECOMPOSITIONS
 from phagompi.core.grid import DEALIAS_MODES
 from phagompi.core.resolution import TAIL_THRESHOLD
@@ -38,6 +39,7 @@ SECTIONS = {
     "grid": {
         "n": ("ints3", 64, 8, 4096, "points per axis (one int or three)"),
         "dx": ("num", 0.8, 1e-3, 100.0, "grid spacing, micron"),
+        "symmetry": ("choice", "none", tuple(SYMMETRIES), None, "mirror planes x,y = 0, L/2"),
     },
     "time": {
         "t_end": ("num", 50.0, 0.0, 1e7, "end time, s"),

@@ -76,6 +76,8 @@ def parameters(scene, grid, shape, D, shift):
              "dtype": nu["dtype"], "dealias": nu["dealias"], "backend": nu["backend"],
              "decomposition": repr(nu["decomposition"]), "process_grid": list(grid.process_grid),
              "ranks": grid.size, "code": code, "libraries": libs}
+    if grid.basis.mirrored:
+        parts["symmetry"] = grid.basis.name
     return json.loads(json.dumps(parts))
 
 

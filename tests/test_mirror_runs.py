@@ -1,0 +1,68 @@
+"""A run on mirrored axes (``grid.symmetry``) is the full box's run of the same scene: the
+observables of the two agree to 1e-10 relative, row by row; a scene that breaks a mirror plane
+is refused in one line before any work."""
+
+import csv
+
+import pytest
+
+import phagompi
+from phagompi.setup.preflight import preflight
+from phagompi.setup.scene import SceneError, load_scene
+from phagompi.core.comm import COMM_WORLD
+
+SMALL = ["grid.n=[32,32,32]", "cell.radius=5", "particles.0.radius=2",
+         "cell.center=[12.8,12.8,11.0]", "time.t_end=1.5", "time.output_every=0.25",
+         "numerics.reference=none", "output.checkpoint_every=0"]
+COMPARED = ("overlap", "P", "volume", "rho_max", "tail_rho", "tail_p")
+
+
+def rows(directory):
+    with open(directory / "observables.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def full_box(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mirror") / "none"
+    result = phagompi.run(load_scene("demo", SMALL), out=str(out))
+    assert result.ok
+    return rows(out), out
+
+
+@pytest.mark.parametrize("symmetry", ["xy", "x", "y"])
+def test_a_symmetric_run_is_the_full_box_run(full_box, tmp_path, symmetry):
+    full_box, full_dir = full_box
+    scene = load_scene("demo", SMALL + [f"grid.symmetry={symmetry}"])
+    result = phagompi.run(scene, out=str(tmp_path / symmetry))
+    assert result.ok
+    mine = rows(tmp_path / symmetry)
+    assert len(mine) == len(full_box) == 7
+    compared = 0
+    for a, b in zip(mine, full_box):
+        assert a["t"] == b["t"] and a["step"] == b["step"]
+        for key in COMPARED:
+            x, y = float(a[key]), float(b[key])
+            # the tails are energy fractions: round-off of the total energy, 1e-16, is their floor
+            floor = 1e-14 if key.startswith("tail_") else 0.0
+            assert abs(x - y) <= 1e-10 * abs(y) + floor, (symmetry, a["t"], key, x, y)
+            compared += 1
+    assert compared == 7 * len(COMPARED)
+    assert float(mine[-1]["overlap"]) > 1.0       # the bead is being taken up: not a trivial case
+    # its checkpoint reads back as the full box's fields (unfolded)
+    a = phagompi.read_fields(tmp_path / symmetry, kind="checkpoint")
+    b = phagompi.read_fields(full_dir, kind="checkpoint")
+    assert a.rho.shape == b.rho.shape == (32, 32, 32) and a.p.shape == b.p.shape
+    assert abs(a.rho - b.rho).max() < 1e-12 and abs(a.p - b.p).max() < 1e-12 * abs(b.p).max()
+
+
+def test_a_scene_that_breaks_the_planes_is_refused():
+    off = load_scene("demo", SMALL + ["grid.symmetry=xy", "cell.center=[12.0,12.8,11.0]"])
+    with pytest.raises(SceneError, match=r"the cell is centred at x = 12 um, not on a mirror plane"):
+        preflight(off, COMM_WORLD)
+    two = load_scene("two-beads-90", ["grid.symmetry=xy"])
+    with pytest.raises(SceneError, match=r"particles.1 is centred at x = 69.2 um"):
+        preflight(two, COMM_WORLD)
+    tilted = load_scene("prolate-side", ["grid.symmetry=x", "particles.0.axis=[1,0,1]"])
+    with pytest.raises(SceneError, match=r"not symmetric about that plane"):
+        preflight(tilted, COMM_WORLD)
