@@ -122,3 +122,40 @@ def test_a_wrong_parity_is_not_the_full_box_s():
         Grid(SHAPE, DX, dealias="3/2", symmetry="x")
     full.close()
     grid.close()
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_the_half_length_transforms_are_scipy_s(axis):
+    """The compiled DCT-I and DST-I (one FFT of n points each) against scipy's, to round-off,
+    on a random complex array; a grid with numba uses them on every mirrored stage."""
+    scipy_fft = pytest.importorskip("scipy.fft")
+    from phagompi.core.kernels import jit
+    from phagompi.core.kernels.r2r import HalfLength
+
+    if not jit.enabled():
+        pytest.skip(jit.why_disabled())
+    shape = [11, 13, 6]
+    shape[axis] = 17                                 # n = 16 intervals
+    rng = np.random.default_rng(axis)
+    x = rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
+    fast = HalfLength(tuple(shape), axis)
+    y = np.empty_like(x)
+    assert fast(x, y, odd=False)
+    ref = scipy_fft.dct(x, type=1, axis=axis)
+    assert np.max(np.abs(y - ref)) < 1e-13 * np.max(np.abs(ref))
+    inner = [slice(None)] * 3
+    inner[axis] = slice(1, -1)
+    inner = tuple(inner)
+    odd = np.zeros_like(x)
+    odd[inner] = x[inner]
+    assert fast(odd, odd, odd=True)                 # in place
+    ref = scipy_fft.dst(x[inner], type=1, axis=axis)
+    assert np.max(np.abs(odd[inner] - ref)) < 1e-13 * np.max(np.abs(ref))
+    ends = [slice(None)] * 3
+    ends[axis] = [0, -1]
+    assert not np.any(odd[tuple(ends)])
+    with pytest.raises(ValueError):
+        HalfLength((12, 13, 6), 0)                  # n = 11: odd
+    grid = Grid(SHAPE, DX, symmetry="xy")
+    assert grid._fft.fast and all(f is not None for f in grid._fft.fast.values())
+    grid.close()

@@ -25,6 +25,7 @@ import scipy.fft
 
 from phagompi.core.basis import MIRROR, SCALAR
 from phagompi.core.fft import PFFTShapes, plan_transfers, transfer_method
+from phagompi.core.kernels.r2r import HalfLength
 from phagompi.core.placement import aligned_like, staggered_empty
 
 
@@ -40,9 +41,21 @@ def _planes(axis):
     return tuple(first), tuple(last)
 
 
-def real_to_real(src, dst, axis, odd, workers=1):
+def half_length(shape, axis, dtype, threads=1):
+    """The compiled half-length DCT-I/DST-I of ``axis`` for arrays of ``shape``
+    (:class:`~phagompi.core.kernels.r2r.HalfLength`), or None where it does not apply."""
+    try:
+        return HalfLength(shape, axis, dtype, threads)
+    except (ValueError, ImportError):
+        return None
+
+
+def real_to_real(src, dst, axis, odd, workers=1, fast=None):
     """dst = DCT-I (even) or DST-I between the planes (odd) of ``src`` along ``axis``,
-    unnormalised; ``src`` and ``dst`` may be the same array."""
+    unnormalised; ``src`` and ``dst`` may be the same array.  ``fast``: a
+    :func:`half_length` transform of these arrays, where there is one (else scipy's)."""
+    if fast is not None and fast(src, dst, odd):
+        return dst
     if odd:
         inner = _interior(axis)
         dst[inner] = scipy.fft.dst(src[inner], type=1, axis=axis, workers=workers)
@@ -75,6 +88,11 @@ class MirrorEngine(PFFTShapes):
         self.spec_ref = self.stages[-1].fwd.output_array
         self.scale = 1.0 / float(numpy.prod(basis.full_shape))
         self.workers = int(threads)
+        self.fast = {(i, d): half_length(getattr(self.stages[i], d).input_array.shape,
+                                         self.stage_axes[i], self.stages[i].fwd.output_array.dtype,
+                                         threads)
+                     for i in (1, 2) for d in ("fwd", "bck")
+                     if basis.kinds[self.stage_axes[i]] == MIRROR}
 
     def empty(self, shape, dtype, zero=True):
         for ref in (self.real_ref, self.spec_ref):
@@ -85,7 +103,8 @@ class MirrorEngine(PFFTShapes):
     def _run(self, i, src, dst, parity, forward):
         axis = self.stage_axes[i]
         if self.basis.kinds[axis] == MIRROR:
-            return real_to_real(src, dst, axis, parity[axis], self.workers)
+            fast = self.fast.get((i, "fwd" if forward else "bck"))
+            return real_to_real(src, dst, axis, parity[axis], self.workers, fast)
         stage = self.stages[i].fwd if forward else self.stages[i].bck
         return stage(src, dst, implicit=True)
 

@@ -288,8 +288,8 @@ def weighted_sum_squares(u, w):
     if (u.dtype != numpy.complex128 or u.ndim != 3 or not u.flags.c_contiguous
             or w.dtype != numpy.float64 or w.shape != (u.shape[2],)):
         return None
-    s = _run_fixed("sum of squares'", SUM_SQUARES, (u, w), "numpy sums instead")
-    return None if s is _FAILED else float(s)
+    s = run_fixed("sum of squares'", SUM_SQUARES, (u, w), "numpy sums instead")
+    return None if s is FAILED else float(s)
 
 
 VALUES_AND_GRADIENT = """import numba
@@ -326,21 +326,21 @@ def values_and_gradient(u, ik, outs):
             or [f.size for f in ik] != list(shape)
             or any(f.shape[a] != shape[a] for a, f in enumerate(ik))):
         return False
-    return _run_fixed("values-and-gradient", VALUES_AND_GRADIENT,
+    return run_fixed("values-and-gradient", VALUES_AND_GRADIENT,
                       (u, *(f.reshape(-1) for f in ik), *outs),
-                      "separate passes instead") is not _FAILED
+                      "separate passes instead") is not FAILED
 
 
-_FAILED = object()
+FAILED = object()
 
 
-def _run_fixed(name, text, args, instead):
+def run_fixed(name, text, args, instead):
     """The hand-written kernel ``text`` (compiled once) called on ``args``: its result, or
-    :data:`_FAILED` where it fails now or failed before (logged once, with what does the work
+    :data:`FAILED` where it fails now or failed before (logged once, with what does the work
     ``instead``: as in evaluate, the caller's numpy does it)."""
     key = (name,)
     if key in _failed:
-        return _FAILED
+        return FAILED
     try:
         if key not in _kernels:
             _kernels[key] = _compile(text)
@@ -348,7 +348,7 @@ def _run_fixed(name, text, args, instead):
     except Exception as exc:  # noqa: BLE001 (any failure: the caller's numpy does the work)
         _failed[key] = f"{type(exc).__name__}: {exc}"
         log.warning("kernels: the %s loop failed (%s); %s", name, _failed[key], instead)
-        return _FAILED
+        return FAILED
 
 
 def _compile(text):
