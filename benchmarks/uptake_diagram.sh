@@ -3,10 +3,12 @@
 # the settled stop and the resolution monitor (docs/reproduction.md, "Fig. 2C").  Every finished
 # case goes into the committed table (--table), which later runs skip: run it again anywhere.
 #   bash benchmarks/uptake_diagram.sh TABLE OUT CASE...     (case indices of `phagompi sweep
-#   uptake-diagram --dry-run`; SETTLE=0.02 by default)
+#   uptake-diagram --dry-run`; SETTLE=0.02 by default; SYMMETRY=xy runs the quarter box,
+#   grid.symmetry, which the diagram's beads allow: docs/core.md; default none)
 set -u
 table=$1; out=$2; shift 2
 settle=${SETTLE:-0.02}
+sym=${SYMMETRY:-none}
 export OMP_NUM_THREADS=1
 for i in "$@"; do
   r=$(( i % 10 + 2 ))                      # particles.0.radius 2..11, the inner loop
@@ -14,7 +16,8 @@ for i in "$@"; do
   elif [ $r -le 8 ]; then box="[48,48,64]"; c="[19.2,19.2,17.6]"
   else box="[56,56,72]"; c="[22.4,22.4,18.4]"; fi
   .venv/bin/phagompi sweep uptake-diagram --case "$i" --table "$table" --refine 1 \
-    --out "$out/box${box//[^0-9]/-}-settle$settle" --set "grid.n=$box" --set grid.dx=0.8 \
+    --out "$out/box${box//[^0-9]/-}-settle$settle-sym$sym" --set "grid.n=$box" --set grid.dx=0.8 \
+    --set "grid.symmetry=$sym" \
     --set "cell.center=$c" --set time.t_end=1500 --set time.settle_err=$settle \
     --set numerics.reference_dt=0.02 --set output.tail_threshold=${THRESHOLD:-5e-3} \
     > "$out/case$i.log" 2>&1
