@@ -9,8 +9,8 @@ import numpy
 
 from phagompi.analysis.style import new_axes
 from phagompi.core.errors import InputError
-from phagompi.io.rundir import RunDirectory
-from phagompi.io.snapshots import list_snapshots as snapshot_files
+from phagompi.io.rundir import RunDirectory, snapshot_index
+from phagompi.io.rundir import list_snapshots as snapshot_files
 
 
 def load_scene(directory):
@@ -26,7 +26,7 @@ def list_snapshots(directory):
     out = []
     for path in snapshot_files(RunDirectory(directory).snapshots):
         with h5py.File(path, "r") as f:
-            out.append((int(path.stem[5:]), float(f.attrs["t"]), path))
+            out.append((snapshot_index(path), float(f.attrs["t"]), path))
     return out
 
 

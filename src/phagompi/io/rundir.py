@@ -28,6 +28,24 @@ from phagompi.core.errors import InputError
 #: The line prefix of a run's stop reason in run.log (written and read only here).
 STOP_PREFIX = "phagompi: "
 
+#: The snapshot files of a run's snapshots/ folder (written by :mod:`phagompi.io.snapshots`).
+SNAPSHOT_GLOB = "snap_*.h5"
+
+
+def snapshot_name(index):
+    """The file name of snapshot ``index``: ``snap_<index>.h5``, six digits."""
+    return f"snap_{index:06d}.h5"
+
+
+def snapshot_index(path):
+    """The index ``k`` of a snapshot file ``snap_<k>.h5``."""
+    return int(Path(path).stem[5:])
+
+
+def list_snapshots(directory):
+    """The snapshot files of a snapshots/ folder, in order (none when it does not exist)."""
+    return sorted(Path(directory).glob(SNAPSHOT_GLOB))
+
 
 class Logger:
     """Rank 0 prints and appends to a log file (run.log)."""
@@ -125,8 +143,6 @@ class RunDirectory:
 
     def has_snapshots(self):
         """True when snapshots/ holds a snapshot file (a glob; no file is opened)."""
-        from phagompi.io.snapshots import list_snapshots
-
         return bool(list_snapshots(self.snapshots))
 
     def has_checkpoints(self):
@@ -289,7 +305,6 @@ def field_sources(directory):
     import h5py
 
     from phagompi.io.checkpoint import CheckpointError, list_checkpoints, read_header, validate_header
-    from phagompi.io.snapshots import list_snapshots
 
     d = RunDirectory(directory)
     found = []

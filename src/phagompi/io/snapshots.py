@@ -14,13 +14,12 @@ are the model's; all on the unpadded grid.  Written collectively (no gather).
 
 from __future__ import annotations
 
-from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import h5py
 
 from phagompi.io.hdf5 import write_block
-from phagompi.io.rundir import RunDirectory
+from phagompi.io.rundir import RunDirectory, list_snapshots, snapshot_index, snapshot_name
 
 
 def _write(f, name, grid, block):
@@ -30,18 +29,6 @@ def _write(f, name, grid, block):
     sx, sy, sz = grid.real.slices
     host = grid.backend.to_host(block).transpose(2, 1, 0)
     write_block(dset, (sz, sy, sx), host, grid.comm)
-
-
-SNAPSHOT_GLOB = "snap_*.h5"
-
-
-def snapshot_name(index):
-    return f"snap_{index:06d}.h5"
-
-
-def list_snapshots(directory):
-    """The snapshot files of a snapshots/ folder, in order (none when it does not exist)."""
-    return sorted(Path(directory).glob(SNAPSHOT_GLOB))
 
 
 class SnapshotWriter:
@@ -67,7 +54,7 @@ class SnapshotWriter:
         self.times = []
         if self.grid.rank == 0:
             for path in list_snapshots(self.dir):
-                k = int(path.stem[5:])
+                k = snapshot_index(path)
                 if k > index:
                     path.unlink()
                 else:
