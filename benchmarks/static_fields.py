@@ -19,8 +19,8 @@ from phagompi.core.operators import Operators
 from phagompi.physics import static_fields
 from phagompi.physics.geometry import Sphere, particle_shape, place_particle
 from phagompi.physics.static_fields import relax_indicator, smooth_field, tanh_sphere
-from phagompi.setup.build import static_field
 from phagompi.setup.scene import load_scene
+from phagompi.setup.static_cache import static_field
 
 BODIES = [("sphere", ["particles.0.radius=3"]), ("sphere", ["particles.0.radius=5"]),
           ("sphere", ["particles.0.radius=10"]), ("prolate-tip", []), ("prolate-side", []),

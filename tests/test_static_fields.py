@@ -10,8 +10,9 @@ from phagompi.core.grid import Grid
 from phagompi.core.operators import Operators
 from phagompi.physics.geometry import Sphere, Spherocylinder, Spheroid, particle_shape, place_particle
 from phagompi.physics.static_fields import tanh_sphere
-from phagompi.setup.build import build, static_field
+from phagompi.setup.build import build
 from phagompi.setup.scene import load_scene
+from phagompi.setup.static_cache import static_field
 
 pytestmark = pytest.mark.mpi
 

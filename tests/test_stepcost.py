@@ -202,13 +202,14 @@ def _small_demo(*sets):
 
 
 def test_the_relaxed_static_fields_are_cached_with_their_bits(tmp_path, monkeypatch):
+    from phagompi.physics import static_fields
     from phagompi.setup import build as build_module
 
     _shared_cache(tmp_path, monkeypatch)
     first = build_module.build(_small_demo())
     relaxed = []
-    orig = build_module.smooth_field
-    monkeypatch.setattr(build_module, "smooth_field",
+    orig = static_fields.smooth_field
+    monkeypatch.setattr(static_fields, "smooth_field",
                         lambda *a, **k: relaxed.append(1) or orig(*a, **k))
     second = build_module.build(_small_demo())
     assert relaxed == []                                     # served from the cache
@@ -231,6 +232,7 @@ def test_a_damaged_static_field_is_refused_on_every_rank_and_made_again(tmp_path
 
     from mpi4py import MPI
 
+    from phagompi.physics import static_fields
     from phagompi.setup import build as build_module
 
     d = _shared_cache(tmp_path, monkeypatch)
@@ -250,8 +252,8 @@ def test_a_damaged_static_field_is_refused_on_every_rank_and_made_again(tmp_path
             meta.write_text(json.dumps(head))
     comm.Barrier()
     relaxed = []
-    orig = build_module.smooth_field
-    monkeypatch.setattr(build_module, "smooth_field",
+    orig = static_fields.smooth_field
+    monkeypatch.setattr(static_fields, "smooth_field",
                         lambda *a, **k: relaxed.append(1) or orig(*a, **k))
     with caplog.at_level("WARNING", logger="phagompi.static_cache"):
         again = build_module.build(_small_demo())

@@ -15,6 +15,10 @@ with exactly (a penalty mu (Int Phi - V) with the cell's mu = 0.02 let an r = 2 
 (step ``dt``).  The result is then frozen.  Psi, the actin-nucleation field, is the same array
 as Phi unless the scene gives the body its own D_psi: then the field is made again
 with D_psi, which sets its decay length (interface width ~ sqrt(8 D_psi)).
+
+:func:`relaxed_field` computes a body's field from its shape; the cache of relaxed fields and
+the scene's keys are :mod:`phagompi.setup.static_cache`'s (setup imports this module, never
+the other way).
 """
 
 from __future__ import annotations
@@ -35,6 +39,37 @@ SMOOTH_EPS = 0.3
 def interface_width(D):
     """Width w of the planar profile 1/2 (1 - tanh(x / w)) of the Allen-Cahn term: sqrt(8 D)."""
     return math.sqrt(8.0 * D)
+
+
+def relaxed_field(grid, ops, shape, D, init, t_relax, dt, shift=None, poll=None):
+    """A body's static field: ``init`` (``numerics.static_init``) ``pixel``, appendix A's
+    relaxed step function of ``shape`` (:func:`step_function`, :func:`relax_indicator`), or
+    ``smooth``, the relaxed continuum body (:func:`smooth_field`); relaxed for ``t_relax`` in
+    steps ``dt``.  ``shift``: whole grid points by which the body is moved from
+    ``shape.center``; ``poll`` as for :func:`relax_indicator`."""
+    if init == "pixel":
+        return relax_indicator(grid, ops, step_function(grid, shape, shift), D, t_relax, dt, poll)
+    return smooth_field(grid, ops, shape, D, t_relax, dt, shift, poll)
+
+
+def step_function(grid, shape, shift=None):
+    """The 0/1 step function of ``shape`` on the physical layout (periodic offsets), moved by
+    ``shift`` whole grid points (as an index: the unmoved one rolled, bit for bit)."""
+    inside = shape.inside(*grid.offsets(shape.center, shift=physical_shift(grid, shift)))
+    return grid.xp.broadcast_to(inside, grid.physical.shape)
+
+
+def physical_shift(grid, shift):
+    """``shift`` (points of the grid) in points of the physical layout (padded with 3/2)."""
+    if shift is None or not any(shift):
+        return None
+    out = []
+    for s, n, pn in zip(shift, grid.shape, grid.physical.global_shape):
+        if (int(s) * pn) % n:
+            raise ValueError(f"a shift by {list(shift)} grid points is no whole number of points "
+                             f"of the padded grid {list(grid.physical.global_shape)}")
+        out.append(int(s) * pn // n)
+    return out
 
 
 def relax_indicator(grid, ops, indicator, D, t_relax, dt, poll=None):

@@ -11,10 +11,9 @@ from phagompi.core.grid import Grid
 from phagompi.physics.model import Body, Parameters, PhagocytosisModel
 from phagompi.core.operators import Operators
 from phagompi.setup.preflight import cell_center as _cell_center, check_inside, half_extents
-from phagompi.setup import static_cache
 from phagompi.setup.scene import SceneError
-from phagompi.physics.static_fields import (interface_width, relax_indicator, smooth_field,
-                                            tanh_sphere)
+from phagompi.setup.static_cache import static_field
+from phagompi.physics.static_fields import interface_width, tanh_sphere
 
 
 @dataclass
@@ -40,51 +39,11 @@ def cell_center_of(scene, grid):
     return _cell_center(scene, grid.lengths)
 
 
-def _indicator(grid, shape, shift=None):
-    """The 0/1 step function of ``shape`` on the physical layout (periodic offsets), moved by
-    ``shift`` whole grid points (as an index: the unmoved one rolled, bit for bit)."""
-    inside = shape.inside(*grid.offsets(shape.center, shift=_physical_shift(grid, shift)))
-    return grid.xp.broadcast_to(inside, grid.physical.shape)
-
-
-def _physical_shift(grid, shift):
-    """``shift`` (points of the grid) in points of the physical layout (padded with 3/2)."""
-    if shift is None or not any(shift):
-        return None
-    out = []
-    for s, n, pn in zip(shift, grid.shape, grid.physical.global_shape):
-        if (int(s) * pn) % n:
-            raise ValueError(f"a shift by {list(shift)} grid points is no whole number of points "
-                             f"of the padded grid {list(grid.physical.global_shape)}")
-        out.append(int(s) * pn // n)
-    return out
-
-
-def static_field(scene, grid, ops, shape, D, shift=None, poll=None):
-    """A body's static field: ``numerics.static_init`` ``pixel`` (appendix A: the relaxed step
-    function) or ``smooth`` (the continuum body, :func:`smooth_field`); from the cache of
-    relaxed fields where it holds this one (:mod:`phagompi.setup.static_cache`).  ``poll``: a
-    collective callable called after every relaxation step (it may raise to stop: a signal)."""
-    m = scene["model"]
-    parts = static_cache.parameters(scene, grid, shape, D, shift)
-    field = static_cache.load(grid, parts)      # computed before with the same parameters
-    if field is not None:
-        return field
-    if scene["numerics"]["static_init"] == "pixel":
-        field = relax_indicator(grid, ops, _indicator(grid, shape, shift), D,
-                                m["static_relax_time"], m["static_dt"], poll)
-    else:
-        field = smooth_field(grid, ops, shape, D, m["static_relax_time"], m["static_dt"], shift,
-                             poll)
-    static_cache.store(grid, parts, field)
-    return field
-
-
 def make_particle_body(scene, grid, ops, index, cell_center, cell_extent, static=None, poll=None):
     """Place particle ``index`` against the cell, relax its Phi (and Psi), return its Body.
 
     ``static`` maps body names to (Phi, Psi) already computed (from a checkpoint); ``poll`` as
-    for :func:`static_field`."""
+    for :func:`phagompi.setup.static_cache.static_field`."""
     p = scene["particles"][index]
     m = scene["model"]
     shape = place_particle(p, cell_center, cell_extent)

@@ -1,11 +1,15 @@
 """The relaxed static fields, cached (``$PHAGOMPI_CACHE/static/``).
 
+:func:`static_field` is a body's field as a run builds it: from the cache where it holds it,
+else computed by :func:`phagompi.physics.static_fields.relaxed_field` and kept.
+
 A body's static field (its relaxation: 200 steps of two transforms at the defaults) cost a
 256^3 run as much as 50 steps before the first one.  It depends only on what
 :func:`parameters` lists: the body's shape and placement (the shape object, its centre
 included), D, the shift, the relaxation's keys, the grid (size, spacing, dtype, dealias,
 backend, decomposition, process grid, ranks: the relaxation's sums are reduced over the ranks,
-so its round-off depends on them) and the source of the modules that compute it and the
+so its round-off depends on them) and the source of the modules that compute it
+(:data:`SOURCES`: this one, which passes the scene's keys, and those below it) and the
 versions of the libraries.  Each rank keeps its own part, ``<key>.<ranks>.<rank>.npy``, beside
 ``.json`` holding the parameters and the SHA-256 of the part's bytes.  A part is used only
 when the directory is private (:mod:`phagompi.core.kernels.cachedir`), its parameters are the
@@ -29,19 +33,37 @@ import numpy
 
 from phagompi import config
 from phagompi.core.kernels import cachedir
+from phagompi.physics.static_fields import relaxed_field
 
 _log = logging.getLogger("phagompi.static_cache")
 
 KEEP = 16     # entries (a field at 256^3 float64 is 128 MB over all ranks)
-_SOURCES = ("physics/static_fields.py", "physics/geometry.py", "physics/terms.py",
-            "core/grid.py", "core/fft.py", "core/operators.py", "setup/build.py")
+SOURCES = ("physics/static_fields.py", "physics/geometry.py", "physics/terms.py",
+           "core/grid.py", "core/fft.py", "core/operators.py", "setup/static_cache.py")
+
+
+def static_field(scene, grid, ops, shape, D, shift=None, poll=None):
+    """A body's static field (``numerics.static_init``, ``model.static_relax_time``,
+    ``model.static_dt``: :func:`~phagompi.physics.static_fields.relaxed_field`), from the cache
+    where it holds this one, else computed and kept.  ``shift``: whole grid points by which
+    the body is moved from ``shape.center``; ``poll``: a collective callable called after
+    every relaxation step (it may raise to stop: a signal)."""
+    m = scene["model"]
+    parts = parameters(scene, grid, shape, D, shift)
+    field = load(grid, parts)                   # computed before with the same parameters
+    if field is not None:
+        return field
+    field = relaxed_field(grid, ops, shape, D, scene["numerics"]["static_init"],
+                          m["static_relax_time"], m["static_dt"], shift, poll)
+    store(grid, parts, field)
+    return field
 
 
 @functools.cache
 def _code():
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
-    for name in _SOURCES:
+    for name in SOURCES:
         h.update((root / name).read_bytes())
     libs = {}
     for lib in ("numpy", "mpi4py-fft", "mpi4py"):
