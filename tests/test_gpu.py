@@ -12,7 +12,7 @@ try:
 except cupy.cuda.runtime.CUDARuntimeError:  # pragma: no cover
     pytest.skip("no usable CUDA device", allow_module_level=True)
 
-from phagompi.commands.gpucheck import compare_backends  # noqa: E402
+from phagompi.runs.gpu import compare_backends  # noqa: E402
 
 
 @pytest.mark.parametrize("dtype, tol", [("float64", 1e-10), ("float32", 1e-4)])

@@ -8,7 +8,9 @@ Each sub-package imports only from the layers below it:
 (``from phagompi import __version__`` is allowed everywhere; the package's ``__init__`` loads
 the API lazily.)  Imports are absolute; a private name (``_x``) is used only in the module
 that defines it (a module defines ``_x`` by a def, a class, an assignment, an argument, or
-``self._x = ...``: storing ``obj._x`` into another object does not make it its own); only
+``self._x = ...``: storing ``obj._x`` into another object does not make it its own); no two
+modules import each other (directly or through others, also inside functions); a command
+gets its run from runs/ (or its problem from setup/) and assembles none itself; only
 phagompi/config.py reads the environment.  Each rule has a test on the code and a test that
 it catches a synthetic module breaking it.
 """
@@ -130,6 +132,101 @@ def test_the_rule_catches_upward_and_sideways_imports():
     assert not check("phagompi.commands.run", "from phagompi.runs.run import run_scene\n")
     assert not check("phagompi.runs.run", "from phagompi.analysis import extrapolate\n")
     assert not check("phagompi.io.checkpoint", "from phagompi import __version__, config\n")
+
+
+def imported_modules(tree):
+    """The phagompi modules a module (its ast) imports, also inside functions: ``from
+    phagompi.io import rundir`` imports phagompi.io.rundir, ``from phagompi import
+    __version__`` no module."""
+    found = set()
+    for _, target, names in imports(tree):
+        subs = {f"{target}.{n}" for n in names if f"{target}.{n}" in MODULES}
+        found |= subs
+        if target != "phagompi" and (not names or len(subs) < len(names)):
+            found.add(target)
+    return found
+
+
+def import_cycles(graph):
+    """The groups (sorted lists) of modules that import each other, directly or through
+    others, in ``graph`` ({module: modules it imports})."""
+    def reach(start):
+        seen, todo = set(), list(graph.get(start, ()))
+        while todo:
+            m = todo.pop()
+            if m not in seen:
+                seen.add(m)
+                todo += graph.get(m, ())
+        return seen
+
+    reached = {m: reach(m) for m in graph}
+    groups = {tuple(sorted(m2 for m2 in reached[m] if m in reached[m2])) for m in graph
+              if m in reached[m]}
+    return sorted(list(g) for g in groups)
+
+
+def test_no_module_imports_itself_back():
+    """A dependency goes one way: no two modules import each other, directly or through
+    others, not even inside a function (the package's lazy re-export of the API aside)."""
+    graph = {m: imported_modules(t) - {"phagompi", "phagompi.api"} for m, t in TREES.items()
+             if m != "phagompi"}
+    assert not import_cycles(graph), f"import cycles: {import_cycles(graph)}"
+
+
+def test_the_rule_catches_an_import_cycle():
+    trees = {"phagompi.io.rundir": "def f():\n    from phagompi.io.snapshots import names\n",
+             "phagompi.io.snapshots": "from phagompi.io import rundir\n",
+             "phagompi.setup.build": "from phagompi.setup.static_cache import load\n",
+             "phagompi.setup.static_cache": "from phagompi.physics.static_fields import f\n",
+             "phagompi.physics.static_fields": "from phagompi import __version__\n"}
+    graph = {m: imported_modules(ast.parse(text)) for m, text in trees.items()}
+    assert graph["phagompi.io.snapshots"] == {"phagompi.io.rundir"}
+    assert import_cycles(graph) == [["phagompi.io.rundir", "phagompi.io.snapshots"]]
+    graph["phagompi.physics.static_fields"] = {"phagompi.setup.build"}    # through another
+    assert ["phagompi.physics.static_fields", "phagompi.setup.build",
+            "phagompi.setup.static_cache"] in import_cycles(graph)
+
+
+#: What a run is assembled from.  A command (commands/, api.py) gets its run from runs/ (or
+#: its problem from setup/), never from these: modules, or (module, name).
+RUN_PARTS = {"phagompi.core.timesteppers", "phagompi.core.sbdf2", "phagompi.core.hybrid",
+             "phagompi.core.operators", "phagompi.physics.model", "phagompi.physics.observables",
+             "phagompi.simulation.callbacks", "phagompi.simulation.schedules",
+             ("phagompi.simulation.loop", "Simulation")}
+
+
+def run_assembly(module, tree):
+    """The imports of a command-layer ``module`` (its ast) that assemble a run itself."""
+    if module == "phagompi" or layer_of(module)[0] != "commands":
+        return []
+    bad = []
+    for line, target, names in imports(tree):
+        hits = [target] if target in RUN_PARTS else []
+        hits += [f"{target}.{n}" for n in names
+                 if f"{target}.{n}" in RUN_PARTS or (target, n) in RUN_PARTS]
+        bad += [f"line {line}: imports {h}" for h in hits]
+    return bad
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_commands_build_runs_only_through_the_runs_layer(module):
+    bad = run_assembly(module, TREES[module])
+    assert not bad, f"{module} assembles a run itself (call runs/):\n" + "\n".join(bad)
+
+
+def test_the_rule_catches_a_command_assembling_a_run():
+    def check(module, text):
+        return run_assembly(module, ast.parse(text))
+
+    assert check("phagompi.commands.gpucheck",
+                 "def f():\n    from phagompi.core.timesteppers import make_integrator\n")
+    assert check("phagompi.commands.gpucheck", "from phagompi.simulation.loop import Simulation\n")
+    assert check("phagompi.api", "from phagompi.core import timesteppers\n")
+    assert check("phagompi.api", "import phagompi.physics.observables\n")
+    assert not check("phagompi.commands.gpucheck", "from phagompi.runs.gpu import compare_backends\n")
+    assert not check("phagompi.api", "from phagompi.setup.build import build\n")
+    assert not check("phagompi.commands.stateless", "from phagompi.simulation.loop import Interrupted\n")
+    assert not check("phagompi.runs.gpu", "from phagompi.core.timesteppers import make_integrator\n")
 
 
 SELF = ("self", "cls")

@@ -58,17 +58,9 @@ def build_simulation(scene, comm=None):
     checking that the fields stay finite and keeping one observables row every
     time.output_every in ``sim.callback("observables").rows`` (A is nan: no reference).
     More actions attach with ``sim.add_callback(Schedule..., action)``."""
-    from phagompi.runs.run import integrator_for
-    from phagompi.physics.observables import Observables
-    from phagompi.setup.build import build
-    from phagompi.simulation.callbacks import standard_simulation
+    from phagompi.runs.run import bare_simulation
 
-    scene = load_scene(scene)
-    problem = build(scene, comm=comm)
-    t = scene["time"]
-    sim = standard_simulation(problem, integrator_for(problem), t["t_end"], t["output_every"],
-                              Observables(problem, {}))
-    return sim
+    return bare_simulation(load_scene(scene), comm=comm)
 
 
 @dataclass

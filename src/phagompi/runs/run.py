@@ -26,7 +26,7 @@ from phagompi.runs.reference import a_full
 from phagompi.setup.build import build
 from phagompi.setup.preflight import preflight
 from phagompi.setup.scene import load_scene, to_toml
-from phagompi.simulation.callbacks import add_standard_callbacks
+from phagompi.simulation.callbacks import add_standard_callbacks, standard_simulation
 from phagompi.simulation.loop import Interrupted, Simulation, Unstable
 from phagompi.simulation.schedules import Schedule, stride
 from phagompi.simulation.signals import SignalFlag, stop_if_signalled
@@ -123,6 +123,16 @@ def integrator_for(problem):
                             split=problem.model.split_drift)
     problem.model.split_drift(getattr(integ, "implicit", False))
     return integ
+
+
+def bare_simulation(scene, comm=None):
+    """The Simulation of a resolved scene without files and without the A_full reference (A is
+    nan): the scene's integrator, the finite check and the observables rows every
+    time.output_every (``sim.callback("observables").rows``)."""
+    problem = build(scene, comm=comm)
+    t = scene["time"]
+    return standard_simulation(problem, integrator_for(problem), t["t_end"], t["output_every"],
+                               Observables(problem, {}))
 
 
 def check_schedules(scene):
