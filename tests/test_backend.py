@@ -283,3 +283,26 @@ def test_the_gpu_check_refuses_cleanly_without_cupy(monkeypatch, capsys):
     assert gpucheck.main([]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("gpu_check:") and "CuPy" in err and "\n" not in err
+
+
+def test_the_gpu_check_runs_without_mpi4py(tmp_path):
+    """The GPU path needs numpy and cupy alone (docs/core.md): the check's driver end to end on
+    the fake, in a process where mpi4py cannot be imported."""
+    import os
+    import subprocess
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    code = ("import sys; sys.modules['mpi4py'] = None; import pytest, fakecupy; "
+            "fakecupy.install(pytest.MonkeyPatch()); from phagompi.commands import gpucheck; "
+            "status = gpucheck.main(['--check-n', '16', '--check-steps', '2', '--sizes', '16', "
+            "'--steps', '2', '--dtypes', 'float64']); "
+            "assert sys.modules['mpi4py'] is None; sys.exit(status)")
+    env = dict(os.environ, PHAGOMPI_CACHE=str(tmp_path),
+               PYTHONPATH=os.pathsep.join([str(here), str(here.parent / "src")]))
+    for key in [k for k in env if k.startswith(("PMI_", "PMIX_", "OMPI_", "MPI_", "HYDRA_"))]:
+        del env[key]                   # a child of an MPI rank is no rank
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "correctness: ok" in done.stdout

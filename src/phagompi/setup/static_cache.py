@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy
 
 from phagompi import config
+from phagompi.core.comm import LAND
 from phagompi.core.kernels import cachedir
 from phagompi.physics.static_fields import relaxed_field
 
@@ -138,10 +139,8 @@ def _read(grid, parts):
 def load(grid, parts):
     """The cached field of ``parts`` (on the grid's backend), or None on every rank where one
     rank has none or refuses its part."""
-    from mpi4py import MPI  # noqa: PLC0415 (MPI where the field is loaded, as in build)
-
     a, why = _read(grid, parts)
-    if grid.comm.allreduce(a is not None, op=MPI.LAND):
+    if grid.comm.allreduce(a is not None, op=LAND):
         # into one of the grid's own (aligned) arrays: numpy.load's array is not aligned for
         # FFTW and the compiled loops, which made every later step slower (measured: the demo's
         # run loop 8 % slower with the fields from the cache than with them computed)

@@ -22,8 +22,7 @@ from __future__ import annotations
 import signal
 from contextlib import contextmanager
 
-from mpi4py import MPI
-
+from phagompi.core.comm import MAX
 from phagompi.simulation.loop import Interrupted
 
 CAUGHT = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1)
@@ -79,6 +78,6 @@ def stop_if_signalled(flag, comm):
     when any of them has seen a signal (one small allreduce; ``flag`` None: no check)."""
     if flag is None:
         return
-    seen = comm.allreduce(flag.seen(), op=MPI.MAX)
+    seen = comm.allreduce(flag.seen(), op=MAX)
     if seen:
         raise Interrupted(f"stopped by {flag.name(seen)}")
