@@ -1,5 +1,5 @@
 #!/bin/bash
-# Reduced space-convergence study of issue 21 (docs/benchmarks.md): the demo, t_end 10 s, at
+# Reduced space-convergence study (docs/benchmarks.md): the demo, t_end 10 s, at
 # dx 1.0, 0.8, 0.571, 0.4 (same 32 um box), numerics.static_init smooth and pixel, 2 ranks.
 #   bash benchmarks/convergence.sh OUTDIR; .venv/bin/python benchmarks/convergence_table.py OUTDIR smooth pixel
 set -e

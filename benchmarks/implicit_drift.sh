@@ -1,5 +1,5 @@
 #!/bin/bash
-# Issue 24 item 3: the drift implicit (tools/stability_probe.py sbdf2-drift) against the default
+# The drift implicit (tools/stability_probe.py sbdf2-drift) against the default
 # on the Fig. 2 run's late phase (docs/benchmarks.md, "The drift implicit, tried"). One rank.
 #   benchmarks/implicit_drift.sh [OUT]           # the run to 75 s, then the timings: ~4 min quiet
 #   LATE=1 benchmarks/implicit_drift.sh [OUT]    # and 75 -> 400 s with errors: ~25 min more

@@ -1,4 +1,4 @@
-"""Where a right-hand side's arrays live, timed (issue 24 item 1; core/placement.py), 1 rank.
+"""Where a right-hand side's arrays live, timed (core/placement.py), 1 rank.
 
   PYTHONPATH=src .venv/bin/python benchmarks/placement.py N [REPEAT]
 

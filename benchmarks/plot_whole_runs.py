@@ -1,4 +1,4 @@
-"""The figure of benchmarks/whole_runs.sh (issue 24 item 7): A(t) of the demo in the paper's
+"""The figure of benchmarks/whole_runs.sh: A(t) of the demo in the paper's
 setting and with the default numerics, and each one's |A - A_ref| against the fine reference,
 the whole-command wall times in the legend.
 

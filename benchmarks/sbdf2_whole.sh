@@ -1,5 +1,5 @@
 #!/bin/bash
-# Issue 24 item 3: whole runs of the Fig. 2 scene (r_c 14 cell, r_p 10 bead, alpha 4; 56x56x72 at
+# Whole runs of the Fig. 2 scene (r_c 14 cell, r_p 10 bead, alpha 4; 56x56x72 at
 # dx 0.8, 0 -> 400 s, as `phagompi run` runs them) with `sbdf2` or `hybrid` against the default
 # `adaptive`, each error against `adaptive` at tol 1e-6 (docs/benchmarks.md, "`sbdf2`, the
 # integrator" and "`hybrid`").

@@ -1,4 +1,4 @@
-"""Measurements behind benchmarks/step_cost.sh (issue 24), one per call, one JSON line out.
+"""Measurements behind benchmarks/step_cost.sh, one per call, one JSON line out.
 
 Written against the API that the frozen base (main c22a6cc) and later trees share, so that the
 script runs it under either ``PYTHONPATH``; 1 rank, OMP_NUM_THREADS=1.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The cost of a step, BEFORE against AFTER (issue 24 items 1, 2, 5, 6), one table.
+# The cost of a step, BEFORE against AFTER, one table.
 #
 #   benchmarks/step_cost.sh [BEFORE_TREE] [OUT]
 #
@@ -78,7 +78,7 @@ out = Path(sys.argv[1])
 sizes, tend = [int(v) for v in sys.argv[2:5]], sys.argv[5]
 def j(name):
     return json.loads((out / name).read_text())
-print("\n## Step cost (issue 24): BEFORE = %s, AFTER = this tree; 1 rank" % "frozen base")
+print("\n## Step cost: BEFORE = %s, AFTER = this tree; 1 rank" % "frozen base")
 print("\n| item | case | before | after | after/before |")
 print("| --- | --- | --- | --- | --- |")
 for n in sizes:

@@ -1,4 +1,4 @@
-"""The passes of a step, per right-hand side (cProfile tottime / RHS), 1 rank (issue 24).
+"""The passes of a step, per right-hand side (cProfile tottime / RHS), 1 rank.
 
   PYTHONPATH=TREE/src .venv/bin/python benchmarks/step_profile.py N SCHEME STEPS
 

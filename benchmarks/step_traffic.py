@@ -1,4 +1,4 @@
-"""The memory traffic of a step's passes outside the transforms, and its speed (issue 24 item 1).
+"""The memory traffic of a step's passes outside the transforms, and its speed.
 
   PYTHONPATH=src .venv/bin/python benchmarks/step_traffic.py N [REPEAT]
 

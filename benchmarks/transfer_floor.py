@@ -1,6 +1,5 @@
 """The FFT floor of a step (``phagompi bench step``'s: 14 backward and 10 forward transforms,
-an `etdrk2` step's, on distinct arrays) by redistribution, one JSON line per size (issue 24
-item 4):
+an `etdrk2` step's, on distinct arrays) by redistribution, one JSON line per size:
 
     PYTHONPATH=src .venv/bin/python benchmarks/transfer_floor.py 128 256
     PYTHONPATH=src mpiexec -n 2 .venv/bin/python benchmarks/transfer_floor.py 128 256

@@ -1,4 +1,4 @@
-"""Where the time of a distributed transform goes (issue 24 item 4), one JSON line per size:
+"""Where the time of a distributed transform goes, one JSON line per size:
 
     mpiexec -n 2 .venv/bin/python benchmarks/transposes.py 128 [256 ...]        (REPEAT=9)
     mpiexec -n 2 .venv/bin/python benchmarks/transposes.py grid 128 [256 ...]   (the Grid)

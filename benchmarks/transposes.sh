@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Where a distributed transform's time goes (issue 24 item 4): benchmarks/transposes.py on 1 and
+# Where a distributed transform's time goes: benchmarks/transposes.py on 1 and
 # 2 ranks, twice, alternating; the Grid's transforms (pencil, slab, 1 and 2 FFTW threads) and
 # mpi4py-fft's stages and redistributions (Alltoallw against packed Alltoallv; the Grid's
 # rows on 2 ranks with each PHAGOMPI_TRANSFER); one serial

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Whole runs against the paper's setting (issue 24 item 7), measured whole, no extrapolation:
+# Whole runs against the paper's setting, measured whole, no extrapolation:
 # the demo (dx 0.8, 40^3) to 30 s, or with CASE=fig2 the Fig. 2 scene (r_p 10, alpha 4, dx 0.8,
 # 56x56x72) to 100 s; one rank each, one after the other (SIDE_BY_SIDE=1: the paper's setting
 # on one core while the others run one after the other on the other core, so that each run
