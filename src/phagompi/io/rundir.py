@@ -220,13 +220,15 @@ class RunDirectory:
 
     # resolution.json
     def write_resolution(self, record, comm):
-        """resolution.json (rank 0, atomically): the resolution monitor's verdict on the run so
-        far (:meth:`~phagompi.simulation.monitor.ResolutionMonitor.record`), for sweeps and
-        scripts."""
+        """Collective: resolution.json (written by rank 0, atomically): the resolution monitor's
+        verdict on the run so far (:meth:`~phagompi.simulation.monitor.ResolutionMonitor.record`),
+        for sweeps and scripts.  Every rank returns once the file is in place (a run's last
+        write: a rank that reads the directory after the run sees no temporary file)."""
         if comm.Get_rank() == 0:
             tmp = self.path / f".{self.RESOLUTION}.tmp"
             tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
             tmp.replace(self.path / self.RESOLUTION)
+        comm.Barrier()
 
     def resolution(self):
         """resolution.json as a dict ({} when absent or unreadable)."""
