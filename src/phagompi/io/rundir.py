@@ -28,6 +28,24 @@ from phagompi.core.errors import InputError
 #: The line prefix of a run's stop reason in run.log (written and read only here).
 STOP_PREFIX = "phagompi: "
 
+#: The snapshot files of a run's snapshots/ folder (written by :mod:`phagompi.io.snapshots`).
+SNAPSHOT_GLOB = "snap_*.h5"
+
+
+def snapshot_name(index):
+    """The file name of snapshot ``index``: ``snap_<index>.h5``, six digits."""
+    return f"snap_{index:06d}.h5"
+
+
+def snapshot_index(path):
+    """The index ``k`` of a snapshot file ``snap_<k>.h5``."""
+    return int(Path(path).stem[5:])
+
+
+def list_snapshots(directory):
+    """The snapshot files of a snapshots/ folder, in order (none when it does not exist)."""
+    return sorted(Path(directory).glob(SNAPSHOT_GLOB))
+
 
 class Logger:
     """Rank 0 prints and appends to a log file (run.log)."""
@@ -125,8 +143,6 @@ class RunDirectory:
 
     def has_snapshots(self):
         """True when snapshots/ holds a snapshot file (a glob; no file is opened)."""
-        from phagompi.io.snapshots import list_snapshots
-
         return bool(list_snapshots(self.snapshots))
 
     def has_checkpoints(self):
@@ -204,13 +220,15 @@ class RunDirectory:
 
     # resolution.json
     def write_resolution(self, record, comm):
-        """resolution.json (rank 0, atomically): the resolution monitor's verdict on the run so
-        far (:meth:`~phagompi.simulation.monitor.ResolutionMonitor.record`), for sweeps and
-        scripts."""
+        """Collective: resolution.json (written by rank 0, atomically): the resolution monitor's
+        verdict on the run so far (:meth:`~phagompi.simulation.monitor.ResolutionMonitor.record`),
+        for sweeps and scripts.  Every rank returns once the file is in place (a run's last
+        write: a rank that reads the directory after the run sees no temporary file)."""
         if comm.Get_rank() == 0:
             tmp = self.path / f".{self.RESOLUTION}.tmp"
             tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
             tmp.replace(self.path / self.RESOLUTION)
+        comm.Barrier()
 
     def resolution(self):
         """resolution.json as a dict ({} when absent or unreadable)."""
@@ -289,7 +307,6 @@ def field_sources(directory):
     import h5py
 
     from phagompi.io.checkpoint import CheckpointError, list_checkpoints, read_header, validate_header
-    from phagompi.io.snapshots import list_snapshots
 
     d = RunDirectory(directory)
     found = []
