@@ -75,7 +75,7 @@ def test_observables_as_a_frame_when_pandas_is_importable(runs, monkeypatch):
     monkeypatch.setitem(sys.modules, "pandas", fake)
     assert phagompi.read_observables(api_dir) == "frame"
     assert list(made[0]) == ["t", "A", "P", "volume", "rho_min", "rho_max", "overlap", "tail_rho",
-                            "tail_p", "step"]
+                            "tail_p", "asym_rho", "asym_p", "step"]
     assert isinstance(phagompi.read_observables(api_dir, frame=False), dict)
     monkeypatch.setitem(sys.modules, "pandas", None)           # import pandas fails
     assert isinstance(phagompi.read_observables(api_dir), dict)

@@ -49,11 +49,24 @@ def test_a_symmetric_run_is_the_full_box_run(full_box, tmp_path, symmetry):
             compared += 1
     assert compared == 7 * len(COMPARED)
     assert float(mine[-1]["overlap"]) > 1.0       # the bead is being taken up: not a trivial case
+    # the full box records how far its state is from its mirror image about x: round-off here
+    assert all(float(r["asym_rho"]) < 1e-13 and float(r["asym_p"]) < 1e-12 for r in full_box)
+    if "x" in symmetry:
+        assert all(float(r["asym_rho"]) == 0.0 for r in mine)
     # its checkpoint reads back as the full box's fields (unfolded)
     a = phagompi.read_fields(tmp_path / symmetry, kind="checkpoint")
     b = phagompi.read_fields(full_dir, kind="checkpoint")
     assert a.rho.shape == b.rho.shape == (32, 32, 32) and a.p.shape == b.p.shape
     assert abs(a.rho - b.rho).max() < 1e-12 and abs(a.p - b.p).max() < 1e-12 * abs(b.p).max()
+
+
+def test_the_full_box_measures_a_broken_symmetry(tmp_path):
+    """The same scene with the cell moved 0.4 um off the plane x = L/2: asymmetric from t = 0."""
+    scene = load_scene("demo", SMALL + ["cell.center=[13.2,12.8,11.0]", "time.t_end=0.5"])
+    assert phagompi.run(scene, out=str(tmp_path / "off")).ok
+    got = rows(tmp_path / "off")
+    assert all(float(r["asym_rho"]) > 1e-3 for r in got)
+    assert float(got[-1]["asym_p"]) > 1e-3
 
 
 def test_a_scene_that_breaks_the_planes_is_refused():

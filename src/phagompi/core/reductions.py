@@ -87,3 +87,28 @@ class Reductions:
         """True on every rank when ``a`` is finite on every rank."""
         ok = bool(self.xp.all(self.xp.isfinite(a)))
         return self.comm.allreduce(ok, op=_comm.LAND)
+
+    def mirror_asymmetry(self, groups):
+        """For each group of spectral fields (a scalar, or the components of a vector with
+        their signs under the mirror), ``|u - M u| / |u|`` with ``M`` the mirror about the
+        planes x = 0, L/2 of the box (the planes ``grid.symmetry = "x"`` imposes): in spectral
+        space ``(M u)_m = s u_{-m}`` along axis 0, which every spectral pencil holds whole.
+        All groups in one reduction; 0 where x is mirrored (the state is symmetric by
+        construction) or the group is zero.  ``groups``: lists of (u_hat, sign)."""
+        if 0 in self.basis.mirrored:
+            return [0.0] * len(groups)
+        n = self.shape[0]
+        if self.spectral_slices[0] != slice(0, n):
+            raise RuntimeError("the spectral pencil does not hold axis 0 whole")
+        xp, w = self.xp, self.mode_weights
+        flip = (-numpy.arange(n)) % n
+        local = []
+        for group in groups:
+            diff = norm = 0.0
+            for u, sign in group:
+                d = u - sign * u[flip]
+                diff += float(xp.sum(w * (d.real * d.real + d.imag * d.imag)))
+                norm += float(xp.sum(w * (u.real * u.real + u.imag * u.imag)))
+            local += [diff, norm]
+        sums = self.comm.allreduce(local, op=_comm.sum_each) if self.size > 1 else local
+        return [(d / s) ** 0.5 if s > 0 else 0.0 for d, s in zip(sums[0::2], sums[1::2])]

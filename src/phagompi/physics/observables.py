@@ -42,6 +42,7 @@ class Observables:
         if problem.model.evolve_actin:
             self.fields["p"] = (1, 2, 3)
         self.columns += [f"tail_{name}" for name in self.fields]
+        self.columns += [f"asym_{name}" for name in self.fields]
         self._regions_for = None
 
     def _regions(self, active):
@@ -98,6 +99,12 @@ class Observables:
         tails = spectral_tails(g, [[state[k] for k in ks] for ks in self.fields.values()])
         for name, tail in zip(self.fields, tails):
             row[f"tail_{name}"] = tail
+        # the state's asymmetry about the planes x = 0, L/2 (p_x changes sign under the mirror)
+        signs = {0: 1.0, 1: -1.0, 2: 1.0, 3: 1.0}
+        asym = g.mirror_asymmetry([[(state[k], signs[k]) for k in ks]
+                                   for ks in self.fields.values()])
+        for name, value in zip(self.fields, asym):
+            row[f"asym_{name}"] = value
         if self.substrate:
             sub = next(b for b in model.bodies if b.kind == "substrate")
             row["contact_substrate"] = g.integral(sub.Phi * rho)
