@@ -23,17 +23,26 @@ def rows(directory):
 
 
 @pytest.fixture(scope="module")
-def full_box(tmp_path_factory):
-    out = tmp_path_factory.mktemp("mirror") / "none"
-    result = phagompi.run(load_scene("demo", SMALL), out=str(out))
-    assert result.ok
-    return rows(out), out
+def full_boxes(tmp_path_factory):
+    """The full box's run of each scheme, made once."""
+    made = {}
+
+    def get(scheme):
+        if scheme not in made:
+            out = tmp_path_factory.mktemp("mirror") / scheme
+            result = phagompi.run(load_scene("demo", SMALL + [f"time.scheme={scheme}"]),
+                                  out=str(out))
+            assert result.ok
+            made[scheme] = rows(out), out
+        return made[scheme]
+    return get
 
 
-@pytest.mark.parametrize("symmetry", ["xy", "x", "y"])
-def test_a_symmetric_run_is_the_full_box_run(full_box, tmp_path, symmetry):
-    full_box, full_dir = full_box
-    scene = load_scene("demo", SMALL + [f"grid.symmetry={symmetry}"])
+@pytest.mark.parametrize("symmetry,scheme", [("xy", "adaptive"), ("x", "adaptive"),
+                                             ("y", "adaptive"), ("xy", "sbdf2")])
+def test_a_symmetric_run_is_the_full_box_run(full_boxes, tmp_path, symmetry, scheme):
+    full_box, full_dir = full_boxes(scheme)
+    scene = load_scene("demo", SMALL + [f"grid.symmetry={symmetry}", f"time.scheme={scheme}"])
     result = phagompi.run(scene, out=str(tmp_path / symmetry))
     assert result.ok
     mine = rows(tmp_path / symmetry)

@@ -309,7 +309,7 @@ def test_the_sum_of_squares_is_the_formula(dtype, shape):
     compiled = grid.backend.engine == "numba" and dtype == "float64"
     for _ in range(2):                         # the held arrays reused
         u_hat = grid.forward(rng.standard_normal(grid.physical.shape).astype(grid.real_dtype))
-        squares = grid._hermitian_weight * (u_hat.real ** 2 + u_hat.imag ** 2)
+        squares = grid.mode_weights * (u_hat.real ** 2 + u_hat.imag ** 2)
         if compiled:
             exact = grid.comm.allreduce(math.fsum(squares.astype(np.float64).ravel()))
             assert grid.spectral_sum_squares(u_hat) == pytest.approx(exact, rel=1e-14, abs=0)

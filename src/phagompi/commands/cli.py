@@ -12,6 +12,8 @@ from phagompi import config
 from phagompi.commands import converge, plot, reduced, sweep
 from phagompi.commands.stateless import interruptible
 from phagompi.core.backend import DTYPES
+from phagompi.core.basis import SYMMETRIES
+from phagompi.core.timesteppers import SCHEMES
 from phagompi.core.comm import print0
 from phagompi.core.fft import DECOMPOSITIONS
 
@@ -59,8 +61,10 @@ def cmd_bench_step(args, signals):
     from phagompi.runs.bench import time_steps
 
     rows = time_steps(args.n, steps=args.steps, scheme=args.scheme, dtypes=args.dtype,
-                      threads=args.threads, decomposition=args.decomposition, signals=signals)
-    print0(f"one {args.scheme} step of the sphere scene (box 102.4 um), median of {args.steps}; "
+                      threads=args.threads, decomposition=args.decomposition, signals=signals,
+                      symmetry=args.symmetry)
+    print0(f"one {args.scheme} step of the sphere scene (box 102.4 um, grid.symmetry "
+           f"{args.symmetry}), median of {args.steps}; "
             "FFT floor = the step's own transforms run bare on the same grid; RSS = peak, max "
             "over ranks")
     print0(f"{'n':>5} {'ranks':>5} {'layout':>12} {'threads':>7} {'dtype':>8} {'ms/step':>9} "
@@ -250,8 +254,10 @@ def build_parser():
     st = bsub.add_parser("step", help="time one model step against its FFT floor")
     st.add_argument("--n", type=int, nargs="+", default=[64])
     st.add_argument("--steps", type=int, default=10)
-    st.add_argument("--scheme", default="paper", choices=["paper", "etdrk2", "adaptive"],
-                    help="adaptive: dt chosen by its controller, as in a run")
+    st.add_argument("--scheme", default="paper", choices=list(SCHEMES),
+                    help="adaptive, sbdf2, hybrid: dt chosen by the controller, as in a run")
+    st.add_argument("--symmetry", default="none", choices=list(SYMMETRIES),
+                    help="grid.symmetry: the half (x, y) or quarter (xy) box")
     st.add_argument("--dtype", nargs="+", default=["float64"], choices=list(DTYPES))
     st.add_argument("--threads", type=int, default=1,
                     help="FFTW and numexpr threads per rank (default 1)")

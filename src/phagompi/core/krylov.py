@@ -30,20 +30,26 @@ class Solve(NamedTuple):
     ratio: float
 
 
-def inner_products(comm, xp, vectors, w):
-    """[<v, w> for v in vectors], summed over every rank in one reduction."""
-    local = [float(xp.vdot(v, w)) for v in vectors]
+def inner_products(comm, xp, vectors, w, weights=None):
+    """[<v, w> for v in vectors], summed over every rank in one reduction; ``weights`` (over
+    the first two axes, or None): how many points of the full vector each local one stands for
+    (a grid's ``point_weights``)."""
+    if weights is None:
+        local = [float(xp.vdot(v, w)) for v in vectors]
+    else:
+        local = [float(xp.einsum("ijk,ijk,ij->", v, w, weights)) for v in vectors]
     if comm.Get_size() > 1:
         return comm.allreduce(local, op=sum_each)
     return local
 
 
-def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3, work=None):
+def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3, work=None, weights=None):
     """Restarted GMRES(``restart``) for ``apply(x) = b`` from ``x0`` (not written): stops when
     the residual is ``rtol`` times that of ``x0`` or after ``cycles`` restarts.
 
     ``apply(v, out)`` writes the product into ``out`` (and returns it); ``comm``: the
     communicator whose ranks hold the parts of the vectors; ``xp``: their array module;
+    ``weights``: those of the inner products (:func:`inner_products`);
     ``work``: ``restart + 3`` arrays shaped like ``b``, kept by the caller from solve to solve
     (made here where None): the basis, the solution (the returned ``x`` is one of them) and a
     scratch array, so that a solve allocates nothing of the grid's size.  Converged within a
@@ -57,7 +63,7 @@ def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3, work=None):
     def residual():              # r = b - A x, into the first basis vector; its norm
         r = apply(x, basis[0])
         xp.subtract(b, r, out=r)
-        return math.sqrt(inner_products(comm, xp, [r], r)[0])
+        return math.sqrt(inner_products(comm, xp, [r], r, weights)[0])
 
     beta = residual()
     products = 1
@@ -76,11 +82,11 @@ def gmres(apply, b, x0, comm, xp, rtol=1e-2, restart=20, cycles=3, work=None):
             products += 1
             h = numpy.zeros(j + 2)
             for _twice in range(2):                  # CGS2: project out the basis twice
-                dots = inner_products(comm, xp, basis[:j + 1], w)
+                dots = inner_products(comm, xp, basis[:j + 1], w, weights)
                 for i, (v, d) in enumerate(zip(basis, dots)):
                     w -= xp.multiply(v, d, out=tmp)
                     h[i] += d
-            h[j + 1] = nrm = math.sqrt(inner_products(comm, xp, [w], w)[0])
+            h[j + 1] = nrm = math.sqrt(inner_products(comm, xp, [w], w, weights)[0])
             for i in range(j):                       # the rotations so far, on the new column
                 h[i], h[i + 1] = cs[i] * h[i] + sn[i] * h[i + 1], -sn[i] * h[i] + cs[i] * h[i + 1]
             den = math.hypot(h[j], h[j + 1])

@@ -260,7 +260,7 @@ class SBDF2:
                    out=g.recycled_spectral())
         x0 = g.backward(guess, held["x0"], overwrite_input=True)
         sol = gmres(product, rhs, x0, g.comm, xp, rtol=self.krylov_rtol, restart=self.RESTART,
-                    work=held["krylov"])
+                    work=held["krylov"], weights=g.point_weights)
         self.products += sol.products
         self.solves += 1
         if not sol.converged or not g.all_finite(sol.x):

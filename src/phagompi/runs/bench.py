@@ -176,18 +176,19 @@ def time_each_step(problem, integrator, steps, step0=0, sync=None, evaluations=N
     return times
 
 
-def sphere_scene(n, scheme="paper", dtype="float64", backend="numpy", decomposition="pencil"):
+def sphere_scene(n, scheme="paper", dtype="float64", backend="numpy", decomposition="pencil",
+                 symmetry="none"):
     """The benchmark scene: the built-in sphere at n^3, box 102.4 um (the paper's)."""
     from phagompi.setup.scene import load_scene
 
     return load_scene("sphere", [f"grid.n={n}", f"grid.dx={102.4 / n}", f"time.scheme={scheme}",
                                  f"numerics.dtype={dtype}", f"numerics.backend={backend}",
                                  f"numerics.decomposition={decomposition}",
-                                 "numerics.reference=none"])
+                                 "numerics.reference=none", f"grid.symmetry={symmetry}"])
 
 
 def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
-               decomposition="pencil", repeat_floor=5, signals=None):
+               decomposition="pencil", repeat_floor=5, signals=None, symmetry="none"):
     """Per size and dtype: median ms of one model step of the sphere scene (max over ranks),
     its FFT floor, their ratio, and the peak RSS (MB, max over ranks) of building and stepping.
 
@@ -203,10 +204,10 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
     for n in sizes:
         for dtype in dtypes:
             reset_peak_rss()
-            scene = sphere_scene(n, scheme, dtype, decomposition=decomposition)
+            scene = sphere_scene(n, scheme, dtype, decomposition=decomposition, symmetry=symmetry)
             g = scene["grid"]
             grid = Grid(g["n"], g["dx"], comm=comm, dtype=dtype, decomposition=decomposition,
-                        threads=threads)
+                        threads=threads, symmetry=symmetry)
             problem = build(scene, comm=comm, grid=grid, poll=None if signals is None else
                             lambda: stop_if_signalled(signals, comm))
             model = problem.model
@@ -235,7 +236,8 @@ def time_steps(sizes, steps=20, scheme="paper", dtypes=("float64",), threads=1,
             floor = 1e3 * statistics.median(floors)
             step = 1e3 * statistics.median(times)
             layout = f"{decomposition} {'x'.join(map(str, grid.process_grid))}"
-            rows.append(dict(n=n, scheme=scheme, dtype=dtype, ranks=comm.Get_size(), threads=threads,
+            rows.append(dict(n=n, scheme=scheme, symmetry=symmetry, dtype=dtype,
+                             ranks=comm.Get_size(), threads=threads,
                              layout=layout, step_ms=step, min_ms=1e3 * min(times), floor_ms=floor,
                              ratio=step / floor, rss_mb=rss, backward=nb, forward=nf,
                              rhs_ms=1e3 * sum(times) / sum(evaluations),
