@@ -30,7 +30,8 @@ queue_b() {
   eval $C small-sphere --dx 0.64 0.533 0.4 $S3 --set time.t_end=25 $T $N --out "$out/small-a8" \
     --no-plot > "$out/small-a8.log" 2>&1
   eval $C prolate-tip --dx 0.8 0.533 0.4 --set "'grid.n=[48,48,76]'" --set grid.dx=0.8 \
-    --set "'cell.center=[19.2,19.2,18.4]'" --set time.t_end=10 $T $N --out "$out/prolate-tip" \
+    --set "'cell.center=[19.2,19.2,18.4]'" --set time.t_end=10 $T $N --set grid.symmetry=xy \
+    --out "$out/prolate-tip" \
     --no-plot > "$out/prolate-tip.log" 2>&1
 }
 case "${2:-both}" in
