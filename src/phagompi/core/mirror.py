@@ -106,7 +106,8 @@ class MirrorEngine(PFFTShapes):
             fast = self.fast.get((i, "fwd" if forward else "bck"))
             return real_to_real(src, dst, axis, parity[axis], self.workers, fast)
         stage = self.stages[i].fwd if forward else self.stages[i].bck
-        return stage(src, dst, implicit=True)
+        stage(src, dst, implicit=True)
+        return dst
 
     def _move(self, i, forward):
         """The redistribution between stages i and i + 1 (a copy where the plan has none)."""
@@ -120,26 +121,43 @@ class MirrorEngine(PFFTShapes):
         elif src is not dst:
             numpy.copyto(dst, src)
 
+    def _direct(self, i):
+        """Does stage i read the previous stage's array itself (one rank: the stages' arrays
+        hold the same block, so the redistribution is a copy; a mirrored stage reads and writes
+        any array)?"""
+        return not self.transfers and self.basis.kinds[self.stage_axes[i]] == MIRROR
+
     def forward(self, u, out, overwrite_input=False, mask=None, parity=SCALAR):
         """out = (mask *) transform(u) / N_full; ``u`` is kept."""
         st = self.stages
         numpy.copyto(self.real_ref, u)
         st[0].fwd(self.real_ref, st[0].fwd.output_array, implicit=True)
-        for i in range(len(st) - 1):
-            self._move(i, True)
-            self._run(i + 1, st[i + 1].fwd.input_array, st[i + 1].fwd.output_array, parity, True)
-        numpy.multiply(st[-1].fwd.output_array, self.scale if mask is None else mask, out=out)
+        prev = st[0].fwd.output_array
+        for i in (1, 2):
+            if self._direct(i):
+                src = prev
+            else:
+                self._move(i - 1, True)
+                src = st[i].fwd.input_array
+            last = i == 2 and self._direct(2) and out.shape == prev.shape and out.dtype == prev.dtype
+            prev = self._run(i, src, out if last else st[i].fwd.output_array, parity, True)
+        factor = self.scale if mask is None else mask
+        if prev is out:
+            out *= factor
+        else:
+            numpy.multiply(prev, factor, out=out)
         return out
 
     def backward(self, u_hat, out, overwrite_input=False, parity=SCALAR):
         """out = inverse transform(u_hat), unscaled; ``u_hat`` is kept."""
         st = self.stages
-        last = len(st) - 1
-        self._run(last, u_hat, st[last].bck.output_array, parity, False)
-        for i in reversed(range(last)):
-            self._move(i, False)
-            if i > 0:
-                self._run(i, st[i].bck.input_array, st[i].bck.output_array, parity, False)
+        prev = self._run(2, u_hat, st[2].bck.output_array, parity, False)
+        if self._direct(1):          # straight into the last stage's input
+            self._run(1, prev, st[0].bck.input_array, parity, False)
+        else:
+            self._move(1, False)
+            self._run(1, st[1].bck.input_array, st[1].bck.output_array, parity, False)
+            self._move(0, False)
         st[0].bck(st[0].bck.input_array, self.real_ref, implicit=True)
         numpy.copyto(out, self.real_ref)
         return out
