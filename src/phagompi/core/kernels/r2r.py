@@ -29,87 +29,107 @@ import numpy
 
 from phagompi.core.kernels import jit
 
+# Each kernel is written once with the transform's index J, and made for axis 0 or 1 with its
+# loops in memory order (the arrays C-contiguous: numba then knows the unit stride of the
+# innermost index q): OUTER and INNER open the loops over J (to RANGE) and over p, the other
+# one of the first two axes; IDX(e) indexes an array with J = e.
 DCT_PRE = """import numba
 @numba.njit(cache=True)
 def kernel(x, z, first, s, c):
-    n = x.shape[0] - 1
-    for p in range(x.shape[1]):
-        for q in range(x.shape[2]):
-            first[p, q] = x[0, p, q] - x[n, p, q]
-    for j in range(n):
-        sj = s[j]
-        cj = c[j]
-        for p in range(x.shape[1]):
+    n = z.shape[AXIS]
+    first[...] = 0.0
+    OUTER
+        INNER
             for q in range(x.shape[2]):
-                a = x[j, p, q]
-                b = x[n - j, p, q]
+                a = x[IDX(J)]
+                b = x[IDX(n - J)]
                 d = a - b
-                z[j, p, q] = 0.5 * (a + b) - sj * d
-                if j > 0:
-                    first[p, q] += cj * d
+                z[IDX(J)] = 0.5 * (a + b) - s[J] * d
+                first[p, q] += c[J] * d
 """
 
 DST_PRE = """import numba
 @numba.njit(cache=True)
 def kernel(x, z, first, s, c):
-    n = x.shape[0] - 1
-    for p in range(x.shape[1]):
-        for q in range(x.shape[2]):
-            z[0, p, q] = 0.0
-    for j in range(1, n):
-        sj = s[j]
-        for p in range(x.shape[1]):
+    n = z.shape[AXIS]
+    OUTER
+        INNER
             for q in range(x.shape[2]):
-                a = x[j, p, q]
-                b = x[n - j, p, q]
-                z[j, p, q] = sj * (a + b) + 0.5 * (a - b)
+                if J == 0:
+                    z[IDX(J)] = 0.0
+                else:
+                    a = x[IDX(J)]
+                    b = x[IDX(n - J)]
+                    z[IDX(J)] = s[J] * (a + b) + 0.5 * (a - b)
 """
 
 DCT_POST = """import numba
 @numba.njit(cache=True)
 def kernel(f, first, y):
-    n = f.shape[0]
+    n = f.shape[AXIS]
     h = n // 2
-    for k in range(h + 1):
-        kk = (n - k) % n
-        for p in range(f.shape[1]):
+    OUTER
+        INNER
             for q in range(f.shape[2]):
-                a = f[k, p, q]
-                b = f[kk, p, q]
-                y[2 * k, p, q] = a + b
-                if k == 0:
-                    y[1, p, q] = first[p, q]
-                elif k < h:
+                a = f[IDX(J)]
+                b = f[IDX((n - J) % n)]
+                y[IDX(2 * J)] = a + b
+                if J == 0:
+                    y[IDX(1)] = first[p, q]
+                elif J < h:
                     first[p, q] += 1j * (a - b)
-                    y[2 * k + 1, p, q] = first[p, q]
+                    y[IDX(2 * J + 1)] = first[p, q]
 """
 
 DST_POST = """import numba
 @numba.njit(cache=True)
 def kernel(f, first, y):
-    n = f.shape[0]
+    n = f.shape[AXIS]
     h = n // 2
-    for k in range(h + 1):
-        kk = (n - k) % n
-        for p in range(f.shape[1]):
+    OUTER
+        INNER
             for q in range(f.shape[2]):
-                a = f[k, p, q]
-                b = f[kk, p, q]
-                if k == 0:
-                    y[0, p, q] = 0.0
-                    y[n, p, q] = 0.0
+                a = f[IDX(J)]
+                b = f[IDX((n - J) % n)]
+                if J == 0:
+                    y[IDX(0)] = 0.0
+                    y[IDX(n)] = 0.0
                     first[p, q] = a
-                    y[1, p, q] = a
-                elif k < h:
-                    y[2 * k, p, q] = 1j * (a - b)
+                    y[IDX(1)] = a
+                elif J < h:
+                    y[IDX(2 * J)] = 1j * (a - b)
                     first[p, q] += a + b
-                    y[2 * k + 1, p, q] = first[p, q]
+                    y[IDX(2 * J + 1)] = first[p, q]
 """
 
+#: the range of J of each kernel (the pre kernels read x_0..x_n to make z_0..z_{n-1}; the
+#: post kernels read F_k, F_{n-k} for k = 0..n/2)
+_RANGE = {"pre": "n", "post": "h + 1"}
 
-def _front(a, axis):
-    """``a`` viewed with ``axis`` first (the kernels run along axis 0)."""
-    return a if axis == 0 else numpy.swapaxes(a, 0, axis)
+
+def _index(text, axis):
+    """``text`` with every IDX(e) made the index of J = e along ``axis``."""
+    out, at = [], 0
+    while True:
+        i = text.find("IDX(", at)
+        if i < 0:
+            return "".join(out) + text[at:]
+        depth, j = 1, i + 4
+        while depth:
+            depth += {"(": 1, ")": -1}.get(text[j], 0)
+            j += 1
+        e = text[i + 4:j - 1]
+        out += [text[at:i], f"{e}, p, q" if axis == 0 else f"p, {e}, q"]
+        at = j
+
+
+def kernel_text(template, stage, axis):
+    """The kernel of ``template`` (pre or post ``stage``) for ``axis`` 0 or 1."""
+    loop_j = f"for J in range({_RANGE[stage]}):"
+    loop_p = "for p in range(first.shape[0]):"
+    outer, inner = (loop_j, loop_p) if axis == 0 else (loop_p, loop_j)
+    text = template.replace("AXIS", str(axis)).replace("OUTER", outer).replace("INNER", inner)
+    return _index(text, axis)
 
 
 class HalfLength:
@@ -120,7 +140,8 @@ class HalfLength:
         from mpi4py_fft import fftw  # noqa: PLC0415 (CPU path only)
 
         n = shape[axis] - 1
-        if n < 4 or n % 2 or numpy.dtype(dtype) != numpy.complex128 or not jit.enabled():
+        if (n < 4 or n % 2 or axis not in (0, 1) or numpy.dtype(dtype) != numpy.complex128
+                or not jit.enabled()):
             raise ValueError("no half-length transform for this shape, dtype or without numba")
         self.axis = axis
         zshape = list(shape)
@@ -134,17 +155,18 @@ class HalfLength:
         self.first = numpy.empty(rest, dtype=numpy.complex128)
         j = numpy.arange(n, dtype=numpy.float64)
         self.s, self.c = numpy.sin(numpy.pi * j / n), numpy.cos(numpy.pi * j / n)
+        self.texts = {kind: (kernel_text(pre, "pre", axis), kernel_text(post, "post", axis))
+                      for kind, pre, post in (("dct", DCT_PRE, DCT_POST),
+                                              ("dst", DST_PRE, DST_POST))}
 
     def __call__(self, src, dst, odd):
         """dst = DCT-I (odd False) or DST-I (odd True) of ``src`` along the axis, unnormalised
         (``src`` may be ``dst``); False where a compiled loop failed (nothing usable written)."""
-        x, z = _front(src, self.axis), _front(self.z, self.axis)
         kind = "dst" if odd else "dct"
-        pre, post = (DST_PRE, DST_POST) if odd else (DCT_PRE, DCT_POST)
-        if jit.run_fixed(f"{kind}-pre", pre, (x, z, self.first, self.s, self.c),
+        pre, post = self.texts[kind]
+        if jit.run_fixed(f"{kind}-pre-{self.axis}", pre, (src, self.z, self.first, self.s, self.c),
                          "scipy's transforms instead") is jit.FAILED:
             return False
         self.plan(self.z, self.f, implicit=True)
-        return jit.run_fixed(f"{kind}-post", post, (_front(self.f, self.axis), self.first,
-                                                _front(dst, self.axis)),
+        return jit.run_fixed(f"{kind}-post-{self.axis}", post, (self.f, self.first, dst),
                              "scipy's transforms instead") is not jit.FAILED
