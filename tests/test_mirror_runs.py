@@ -88,3 +88,21 @@ def test_a_scene_that_breaks_the_planes_is_refused():
     tilted = load_scene("prolate-side", ["grid.symmetry=x", "particles.0.axis=[1,0,1]"])
     with pytest.raises(SceneError, match=r"not symmetric about that plane"):
         preflight(tilted, COMM_WORLD)
+
+
+def test_a_symmetric_run_resumes_bit_for_bit_and_refuses_another_box(tmp_path):
+    from phagompi.commands import cli
+
+    sets = SMALL + ["grid.symmetry=xy", "output.checkpoint_every=0.5", "time.t_end=1.0"]
+    assert phagompi.run(load_scene("demo", sets), out=str(tmp_path / "straight")).ok
+    half = load_scene("demo", sets + ["time.t_end=0.5"])
+    assert phagompi.run(half, out=str(tmp_path / "halves")).ok
+    assert cli.main(["resume", str(tmp_path / "halves"), "--set", "time.t_end=1.0"]) == 0
+    a, b = rows(tmp_path / "straight"), rows(tmp_path / "halves")
+    assert len(a) == len(b) == 5 and a == b                   # every column, every digit
+    # another box is refused in one line, exit 2, the run left as it was
+    assert cli.main(["resume", str(tmp_path / "halves"), "--set", "grid.symmetry=none",
+                     "--set", "time.t_end=1.5"]) == 2
+    assert cli.main(["resume", str(tmp_path / "halves"), "--set", "grid.dx=0.4",
+                     "--set", "grid.n=[64,64,64]", "--set", "time.t_end=1.5"]) == 2
+    assert rows(tmp_path / "halves") == b
