@@ -159,3 +159,23 @@ def test_the_half_length_transforms_are_scipy_s(axis):
     grid = Grid(SHAPE, DX, symmetry="xy")
     assert grid._fft.fast and all(f is not None for f in grid._fft.fast.values())
     grid.close()
+
+
+@pytest.mark.parametrize("symmetry", ["x", "xy"])
+def test_the_images_of_every_rank_s_block_fill_the_full_box(symmetry):
+    """Basis.images over a decomposition into uneven blocks (one block holding only a plane)
+    writes every point of the full box once, with the unfolded field's values."""
+    basis = Basis(SHAPE, DX, symmetry)
+    q, full = symmetric(basis, (1, 0, 0), 3)
+    cuts = {0: [0, 1, 4, 6, 7], 1: [0, 5, 9] if symmetry == "xy" else [0, 9, 16], 2: [0, 10]}
+    made, written = np.zeros(SHAPE), np.zeros(SHAPE, dtype=int)
+    for i in range(len(cuts[0]) - 1):
+        for j in range(len(cuts[1]) - 1):
+            sl = (slice(cuts[0][i], cuts[0][i + 1]), slice(cuts[1][j], cuts[1][j + 1]),
+                  slice(0, SHAPE[2]))
+            parts = basis.images(sl, q[sl], (1, 0, 0))
+            assert len(parts) == 2 ** len(basis.mirrored)
+            for target, piece in parts:
+                made[target] = piece
+                written[target] += 1
+    assert np.all(written == 1) and np.array_equal(made, full)

@@ -106,3 +106,26 @@ def test_a_symmetric_run_resumes_bit_for_bit_and_refuses_another_box(tmp_path):
     assert cli.main(["resume", str(tmp_path / "halves"), "--set", "grid.dx=0.4",
                      "--set", "grid.n=[64,64,64]", "--set", "time.t_end=1.5"]) == 2
     assert rows(tmp_path / "halves") == b
+
+
+def test_snapshots_of_a_symmetric_run_are_the_full_box_s(tmp_path):
+    import h5py
+    import numpy as np
+
+    sets = SMALL + ["output.snapshot_every=0.5", "time.t_end=1.0"]
+    for s in ("none", "xy"):
+        assert phagompi.run(load_scene("demo", sets + [f"grid.symmetry={s}"]),
+                            out=str(tmp_path / s)).ok
+    compared = 0
+    for name in ("static.h5", "snap_000001.h5", "snap_000003.h5"):
+        with h5py.File(tmp_path / "none" / "snapshots" / name) as a, \
+             h5py.File(tmp_path / "xy" / "snapshots" / name) as b:
+            assert sorted(a) == sorted(b)
+            for key in a:
+                x, y = a[key][...], b[key][...]
+                assert x.shape == y.shape == (32, 32, 32)
+                assert np.max(np.abs(x - y)) <= 1e-12 * max(np.max(np.abs(x)), 1e-300), key
+                compared += 1
+    assert compared >= 1 + 2 * 5
+    xdmf = (tmp_path / "xy" / "fields.xdmf").read_text()
+    assert xdmf == (tmp_path / "none" / "fields.xdmf").read_text()

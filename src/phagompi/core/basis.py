@@ -157,6 +157,30 @@ class Basis:
             out = numpy.concatenate([out, -inner if parity[axis] else inner], axis=axis)
         return out
 
+    def images(self, slices, block, parity=SCALAR):
+        """The full box's parts of a rank's ``block`` of kept points at global ``slices``: for
+        each subset of the mirrored axes (the same number on every rank, an empty part where
+        the block has no point between the planes), the full box's slices and the block's
+        points mirrored across those axes (i -> N - i for 0 < i < N/2, negated where the field
+        is odd), the block itself first."""
+        subsets = [()]
+        for a in self.mirrored:
+            subsets += [s + (a,) for s in subsets]
+        out = []
+        for subset in subsets:
+            piece, target, sign = block, list(slices), 1.0
+            for a in subset:
+                n, lo, hi = self.full_shape[a], slices[a].start, slices[a].stop
+                ilo, ihi = max(lo, 1), max(min(hi, n // 2), max(lo, 1))
+                take = [slice(None)] * 3
+                take[a] = (slice(ihi - 1 - lo, ilo - 1 - lo if ilo > lo else None, -1)
+                           if ihi > ilo else slice(0, 0))
+                piece = piece[tuple(take)]
+                target[a] = slice(n - ihi + 1, n - ilo + 1) if ihi > ilo else slice(0, 0)
+                sign = -sign if parity[a] else sign
+            out.append((tuple(target), numpy.ascontiguousarray(sign * piece if sign < 0 else piece)))
+        return out
+
     def restrict(self, full):
         """The kept points of a full box's global array (the inverse of :meth:`unfold` for a
         symmetric field)."""

@@ -18,17 +18,20 @@ from xml.sax.saxutils import quoteattr
 
 import h5py
 
+from phagompi.core.basis import SCALAR, VECTOR
+
 from phagompi.io.hdf5 import write_block
 from phagompi.io.rundir import RunDirectory, list_snapshots, snapshot_index, snapshot_name
 
 
-def _write(f, name, grid, block):
-    """Write a real-layout local block [x, y, z] as a global [z, y, x] dataset, collectively."""
+def _write(f, name, grid, block, parity=SCALAR):
+    """Write a real-layout local block [x, y, z] as a global [z, y, x] dataset of the full box,
+    collectively (on mirrored axes the block and its mirror images, :meth:`Basis.images`)."""
     nx, ny, nz = grid.shape
     dset = f.create_dataset(name, shape=(nz, ny, nx), dtype=grid.real_dtype)
-    sx, sy, sz = grid.real.slices
-    host = grid.backend.to_host(block).transpose(2, 1, 0)
-    write_block(dset, (sz, sy, sx), host, grid.comm)
+    host = grid.backend.to_host(block)
+    for (sx, sy, sz), piece in grid.basis.images(grid.real.slices, host, parity):
+        write_block(dset, (sz, sy, sx), piece.transpose(2, 1, 0), grid.comm)
 
 
 class SnapshotWriter:
@@ -97,9 +100,9 @@ class SnapshotWriter:
             rho = g.backward_real(pr.state[0])
             _write(f, "rho", g, rho)
             if pr.model.evolve_actin:
-                comps = [g.backward_real(s) for s in pr.state[1:4]]
-                for c, arr in zip(("px", "py", "pz"), comps):
-                    _write(f, c, g, arr)
+                comps = [g.backward_real(s, parity=c) for s, c in zip(pr.state[1:4], VECTOR)]
+                for c, arr, parity in zip(("px", "py", "pz"), comps, VECTOR):
+                    _write(f, c, g, arr, parity)
                 _write(f, "pabs", g, g.xp.sqrt(comps[0] ** 2 + comps[1] ** 2 + comps[2] ** 2))
         self.times.append((self.index, t))
         self.write_xdmf()

@@ -87,9 +87,6 @@ def check_symmetry(scene):
     why = refusal(scene, axes)
     if why:
         raise SceneError(f"grid.symmetry = {name!r}: {why}; set grid.symmetry = 'none'")
-    if scene["output"]["snapshot_every"] > 0:
-        raise SceneError(f"grid.symmetry = {name!r} writes no snapshots yet: set "
-                         "output.snapshot_every = 0, or grid.symmetry = 'none'")
     if scene["numerics"]["dealias"] == "3/2" or scene["numerics"]["backend"] != "numpy":
         raise SceneError(f"grid.symmetry = {name!r} runs on the CPU without 3/2 padding: set "
                          "grid.symmetry = 'none', or numerics.dealias = 'none' or '2/3' and "
