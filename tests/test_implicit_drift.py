@@ -1,4 +1,4 @@
-"""The implicit-drift experiment of tools/stability_probe.py (issue 24 item 3, docs/benchmarks.md):
+"""The implicit-drift experiment of tools/stability_probe.py (docs/benchmarks.md, "The drift implicit, tried"):
 its SBDF2 step, with rho's drift, excluded volume and volume constraint in one GMRES solve,
 solves the model's equations, to second order in dt (against a fine `etdrk2` run), also with
 steps of varying size, and the first-order variant is first order."""

@@ -1,6 +1,6 @@
 """Where the grid's CPU arrays live in memory (numpy arrays only; CuPy keeps its own pool).
 
-Two rules, both measured at 256^3 on one rank (docs/benchmarks.md, "Item 1 at 256^3"), and
+Two rules, both measured at 256^3 on one rank (docs/benchmarks.md, "The step at 256^3"), and
 neither changes a single number of a run: they move arrays, not arithmetic.
 
 * **Each array in its own cache slot** (:func:`staggered_empty`).  Arrays that one loop

@@ -85,8 +85,9 @@ FULL = {
             # the integrator")
             scene="sphere", over=SPHERE, t_end=100.0, output_every=0.4, ref_tol=1e-6,
             # A_full of this box, given (its own reference run blows up at dt 0.1 and 0.05):
-            # 863.122 +- 0.0094 (the cached A_full of docs/benchmarks.md, "Item 7"; 865.256 by
-            # an earlier version); a normalisation, common to every case
+            # 863.122 +- 0.0094 (the cached A_full of docs/benchmarks.md, "Whole runs against
+            # the paper's setting"; 865.256 by an earlier version); a normalisation, common to
+            # every case
             A_full=863.122,
             cases=_cases(paper=[0.1], etdrk2=[0.1], adaptive=[1e-4], explicit=[0.04],
                          sbdf2=[1e-4], hybrid=[1e-4])),
