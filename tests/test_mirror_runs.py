@@ -129,3 +129,19 @@ def test_snapshots_of_a_symmetric_run_are_the_full_box_s(tmp_path):
     assert compared >= 1 + 2 * 5
     xdmf = (tmp_path / "xy" / "fields.xdmf").read_text()
     assert xdmf == (tmp_path / "none" / "fields.xdmf").read_text()
+
+
+def test_auto_takes_the_planes_the_scene_has():
+    from phagompi.setup.symmetry import resolve_auto
+
+    cases = [([], "xy", "every body is its own mirror image about x = 0, L/2 and y = 0, L/2"),
+             (["cell.center=[12.0,12.8,11.0]"], "y", "the cell is centred at x = 12 um"),
+             (["cell.center=[12.0,12.0,11.0]"], "none", "centred at y = 12 um"),
+             (["numerics.dealias=3/2"], "none", "3/2 padding and CuPy take no mirror box")]
+    for sets, want, why in cases:
+        scene = load_scene("demo", SMALL + ["grid.symmetry=auto"] + sets)
+        assert why in resolve_auto(scene)
+        assert scene["grid"]["symmetry"] == want
+    two = load_scene("two-beads-90", ["grid.symmetry=auto"])
+    assert "particles.1 is centred at x = 69.2 um" in resolve_auto(two)
+    assert two["grid"]["symmetry"] == "y"

@@ -26,6 +26,7 @@ from phagompi.runs.reference import a_full
 from phagompi.setup.build import build
 from phagompi.setup.preflight import preflight
 from phagompi.setup.scene import load_scene, to_toml
+from phagompi.setup import symmetry
 from phagompi.simulation.callbacks import add_standard_callbacks, standard_simulation
 from phagompi.simulation.loop import Interrupted, Simulation, Unstable
 from phagompi.simulation.schedules import Schedule, stride
@@ -73,12 +74,15 @@ def run_scene(source, overrides=(), out=None, overwrite=False, comm=None):
     """A new run in ``out`` (``phagompi run``); returns the exit status."""
     comm = MPI.COMM_WORLD if comm is None else comm
     scene = load_scene(source, overrides)          # validation before any heavy work
+    auto = symmetry.resolve_auto(scene) if scene["grid"]["symmetry"] == "auto" else None
     preflight(scene, comm)                         # box, overlaps, time, memory: still no work
     check_schedules(scene)                         # output intervals against a fixed dt
     rundir = RunDirectory(out or default_out(scene)).prepare(comm, overwrite)
     log = rundir.logger(comm)
     log(f"phagompi {__version__}, {comm.Get_size()} rank(s)")
     log(describe_scene(scene))
+    if auto is not None:
+        log(f"grid.symmetry auto: {scene['grid']['symmetry']} ({auto})")
     full, errors = {}, {}
     flag = SignalFlag().install()           # a signal stops the reference too, its state kept
     try:

@@ -39,7 +39,7 @@ SECTIONS = {
     "grid": {
         "n": ("ints3", 64, 8, 4096, "points per axis (one int or three)"),
         "dx": ("num", 0.8, 1e-3, 100.0, "grid spacing, micron"),
-        "symmetry": ("choice", "none", tuple(SYMMETRIES), None, "mirror planes x,y = 0, L/2"),
+        "symmetry": ("choice", "none", (*SYMMETRIES, "auto"), None, "mirror planes x,y = 0, L/2"),
     },
     "time": {
         "t_end": ("num", 50.0, 0.0, 1e7, "end time, s"),

@@ -17,7 +17,7 @@ import copy
 
 import numpy
 
-from phagompi.core.basis import symmetry_axes
+from phagompi.core.basis import SYMMETRIES, symmetry_axes
 from phagompi.physics.geometry import Sphere, place_particle
 from phagompi.setup.geometry_checks import box_lengths, cell_center, half_extents
 from phagompi.setup.scene import SceneError
@@ -78,8 +78,28 @@ def symmetric_axes(scene):
     return tuple(a for a in (0, 1) if refusal(scene, (a,)) is None)
 
 
+def resolve_auto(scene):
+    """``grid.symmetry = "auto"`` made the mirror planes the scene has (both, one, or none;
+    none where the numerics take no mirror box), in place; returns why, in one phrase."""
+    nu = scene["numerics"]
+    if nu["dealias"] == "3/2" or nu["backend"] != "numpy":
+        axes, why = (), "3/2 padding and CuPy take no mirror box"
+    else:
+        axes = symmetric_axes(scene)
+        broken = [refusal(scene, (a,)) for a in (0, 1) if a not in axes]
+        why = ("every body is its own mirror image about " +
+               " and ".join(f"{'xy'[a]} = 0, L/2" for a in axes) if axes else "")
+        if broken:
+            why += ("; " if why else "") + "; ".join(broken)
+    scene["grid"]["symmetry"] = {v: k for k, v in SYMMETRIES.items()}[axes]
+    return why
+
+
 def check_symmetry(scene):
-    """Refuse a ``grid.symmetry`` the scene breaks, or one the grid cannot take, in one line."""
+    """Refuse a ``grid.symmetry`` the scene breaks, or one the grid cannot take, in one line;
+    ``auto`` is resolved first (:func:`resolve_auto`)."""
+    if scene["grid"]["symmetry"] == "auto":
+        resolve_auto(scene)
     name = scene["grid"]["symmetry"]
     axes = symmetry_axes(name)
     if not axes:
