@@ -13,9 +13,9 @@ from phagompi.commands import converge, plot, reduced, sweep
 from phagompi.commands.stateless import interruptible
 from phagompi.core.backend import DTYPES
 from phagompi.core.basis import SYMMETRIES
-from phagompi.core.timesteppers import SCHEMES
 from phagompi.core.comm import print0
 from phagompi.core.fft import DECOMPOSITIONS
+from phagompi.setup.scene import SECTIONS
 
 
 def cmd_info(args):
@@ -254,7 +254,7 @@ def build_parser():
     st = bsub.add_parser("step", help="time one model step against its FFT floor")
     st.add_argument("--n", type=int, nargs="+", default=[64])
     st.add_argument("--steps", type=int, default=10)
-    st.add_argument("--scheme", default="paper", choices=list(SCHEMES),
+    st.add_argument("--scheme", default="paper", choices=list(SECTIONS["time"]["scheme"][2]),
                     help="adaptive, sbdf2, hybrid: dt chosen by the controller, as in a run")
     st.add_argument("--symmetry", default="none", choices=list(SYMMETRIES),
                     help="grid.symmetry: the half (x, y) or quarter (xy) box")
