@@ -105,6 +105,13 @@ def test_bench_times_the_adaptive_step_as_a_run_does():
     assert 1.2e-3 < row["dt_last"] <= 1e-3 * 1.5 ** 5
     fixed, = time_steps([16], steps=2, scheme="etdrk2", repeat_floor=1)
     assert fixed["dt_last"] == 1e-3
+    # every scheme, and the quarter box: the same transforms a step, on 1/4 of the points
+    for scheme in ("sbdf2", "hybrid"):
+        other, = time_steps([16], steps=2, scheme=scheme, repeat_floor=1)
+        assert other["scheme"] == scheme and other["rhs_ms"] > 0
+    quarter, = time_steps([16], steps=2, scheme="etdrk2", repeat_floor=1, symmetry="xy")
+    assert quarter["symmetry"] == "xy" and quarter["dt_last"] == 1e-3
+    assert (quarter["backward"], quarter["forward"]) == (fixed["backward"], fixed["forward"])
 
 
 def test_bench_times_the_floor_between_parts_of_the_steps(monkeypatch):
