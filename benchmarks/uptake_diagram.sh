@@ -4,7 +4,9 @@
 # case goes into the committed table (--table), which later runs skip: run it again anywhere.
 #   bash benchmarks/uptake_diagram.sh TABLE OUT CASE...     (case indices of `phagompi sweep
 #   uptake-diagram --dry-run`; SETTLE=0.02 by default; SYMMETRY=xy runs the quarter box,
-#   grid.symmetry, which the diagram's beads allow: docs/core.md; default none)
+#   grid.symmetry, which the diagram's beads allow: docs/core.md; default none; the settled
+#   stop tried from SETTLE_AFTER = 400 s on, the paper's run time: an extrapolation sees one
+#   relaxation, not a later stage, docs/reproduction.md)
 set -u
 table=$1; out=$2; shift 2
 settle=${SETTLE:-0.02}
@@ -19,6 +21,7 @@ for i in "$@"; do
     --out "$out/box${box//[^0-9]/-}-settle$settle-sym$sym" --set "grid.n=$box" --set grid.dx=0.8 \
     --set "grid.symmetry=$sym" \
     --set "cell.center=$c" --set time.t_end=1500 --set time.settle_err=$settle \
+    --set time.settle_after=${SETTLE_AFTER:-400} \
     --set numerics.reference_dt=0.02 --set output.tail_threshold=${THRESHOLD:-5e-3} \
     > "$out/case$i.log" 2>&1
   echo "case $i: exit $? $(date +%H:%M:%S)"
