@@ -1,6 +1,7 @@
 # phagompi: two commands from a bare Debian machine, or on a cluster with its modules loaded
 # (docs/setup.md, Clusters).
-#   make test   -- set up (once), then the lint (ruff), the serial tests and the MPI tests on 2 ranks
+#   make test   -- set up (once), then the lint (ruff), the serial tests (on every core, at most
+#                  4) and the MPI tests on 2 ranks, then 4
 #   make demo   -- set up (once), then the built-in demo scene on 2 ranks
 #   make test-slurm -- (root; not in make test) jobs/*.slurm under a real single-node SLURM
 #                  started on this machine (tools/slurm-test.sh; docs/cluster.md)
@@ -8,6 +9,7 @@ SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
 NP ?= 2
+JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); echo $$(( n < 4 ? n : 4 )))
 STAMP := $(VENV)/.setup-done
 # each rank is one process with one thread
 export OMP_NUM_THREADS ?= 1
@@ -47,8 +49,11 @@ test: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 
+# the 1-rank suite on the machine's cores (pytest-xdist workers, at most 4: each holds 0.3 to
+# 0.6 GB); tests marked `alone` run with no other beside them (tests/conftest.py); JOBS=0: in
+# this one process
 test-serial: setup
-	$(PY) -m pytest --with-mpi -q
+	$(PY) -m pytest --with-mpi -q -n $(JOBS)
 
 # -m mpi4py: an uncaught exception on one rank aborts the job; tests/conftest.py aborts on a
 # failed assert and fails the session when no MPI test ran; timeout is a last resort

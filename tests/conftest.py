@@ -7,19 +7,90 @@
 * pytest-mpi's closing "MPI Information" section (on every rank: the MPI library's whole build
   configuration, MPICH's ``MPICH CC: ...`` lines, and mpi4py's settings) is replaced by one
   line from rank 0.
+* Under pytest-xdist (``make test-serial``: ``-n 2``) a test marked ``alone`` runs with no other
+  test beside it: it times itself (a signal's stop within seconds, a wall-clock bound) or its
+  ranks need the cores (an oversubscribed 2-rank launch).  Each worker holds a shared lock on
+  one file while it runs a test, an ``alone`` test the exclusive one; a second lock, taken
+  briefly by every test, lets a waiting ``alone`` test in before the next shared one.
+* Open MPI's start-up on one rank without mpirun (a singleton) puts its own variables
+  (``OMPI_MCA_ess=singleton``, ``PMIX_SERVER_URI*``, ...) into the C environment, unseen by
+  ``os.environ`` and inherited by every child: an ``mpirun`` started by an xdist worker (a child
+  of the controller) then exits 1 without a word.  They are removed here, after MPI started.
 """
 
+import ctypes
+import fcntl
+import os
 import sys
+import tempfile
 
 import pytest
 from mpi4py import MPI
 
 
+def _drop_singleton_environment():
+    """Unset what the MPI library's one-rank start-up added to the C environment: the variables
+    there that ``os.environ`` (the environment Python started with, and its own changes) lacks."""
+    if MPI.COMM_WORLD.Get_size() > 1:
+        return
+    environ = ctypes.POINTER(ctypes.c_char_p).in_dll(ctypes.CDLL(None), "environ")
+    added, i = [], 0
+    while environ[i] is not None:
+        key = environ[i].split(b"=", 1)[0].decode(errors="surrogateescape")
+        if key not in os.environ:
+            added.append(key)
+        i += 1
+    for key in added:
+        os.unsetenv(key)
+
+
+_drop_singleton_environment()
+
+
 def pytest_configure(config):
     config.addinivalue_line("markers", "mpi4: the 4-rank (2x2 pencil) check, run by make test-mpi4")
+    config.addinivalue_line("markers", "alone: under pytest-xdist, run with no other test beside "
+                            "it (it times itself, or its ranks need the cores)")
     if MPI.COMM_WORLD.Get_size() > 1 and not config.getoption("--with-mpi", default=False):
         raise pytest.UsageError("running on %d ranks without --with-mpi would skip every MPI test"
                                 % MPI.COMM_WORLD.Get_size())
+
+
+def _lock_path(config, name):
+    return os.path.join(tempfile.gettempdir(), "phagompi-xdist-%s-%s.lock"
+                        % (config.workerinput["testrunuid"], name))
+
+
+def _lock(config, name, mode):
+    fd = os.open(_lock_path(config, name), os.O_RDWR | os.O_CREAT, 0o600)
+    fcntl.flock(fd, mode)
+    return fd
+
+
+def pytest_unconfigure(config):
+    if hasattr(config, "workerinput"):                # an xdist worker, its tests done
+        for name in ("door", "run"):
+            try:
+                os.unlink(_lock_path(config, name))
+            except OSError:
+                pass
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not hasattr(item.config, "workerinput"):
+        yield
+        return
+    alone = item.get_closest_marker("alone") is not None
+    door = _lock(item.config, "door", fcntl.LOCK_EX)
+    try:
+        held = _lock(item.config, "run", fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+    finally:
+        os.close(door)
+    try:
+        yield
+    finally:
+        os.close(held)
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -16,6 +16,8 @@ import pytest
 
 from launcher import mpirun, mpirun_env, stop_status
 
+pytestmark = pytest.mark.alone          # each test times the stop after its signal
+
 
 def _descendants(pid):
     out, todo = [], [pid]

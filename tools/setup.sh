@@ -11,6 +11,9 @@
 #   Debian stack (default on Debian when no other mpicc is on PATH): Debian's MPICH, parallel
 #     HDF5 for MPICH and FFTW (apt-get, with sudo when not root, only what is missing); it uses
 #     /usr/bin/mpicc.mpich and hdf5-mpich explicitly, whatever /usr/bin/mpicc points to.
+#     mpi4py is PyPI's wheel of the pinned version (on MPICH through a libmpi.so.12 stub in the
+#     venv); h5py and mpi4py-fft are built side by side, h5py on every core, while phagompi's
+#     other dependencies install (docs/setup.md: why not Debian's python3-mpi4py and h5py).
 #
 # It prints what it found before building (`tools/setup.sh --dry-run`: only that) and stops
 # with one line naming what is missing.
@@ -21,6 +24,10 @@ set -euo pipefail
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
 DEBIAN_PKGS="mpich libmpich-dev libhdf5-mpich-dev libfftw3-dev pkg-config"
+# Debian's own Python needs its venv module and headers apart
+case $(readlink -f "$(command -v "$PYTHON" 2>/dev/null || echo "$PYTHON")") in
+    /usr/bin/python3*) DEBIAN_PKGS="$DEBIAN_PKGS python3-venv python3-dev" ;;
+esac
 
 # Pinned versions: the source builds below are cached by pip under these names.
 MPI4PY_VERSION=4.1.2
@@ -258,18 +265,94 @@ except PackageNotFoundError:
 EOF
 }
 
-if ! have mpi4py "$MPI4PY_VERSION"; then
-    say "mpi4py $MPI4PY_VERSION against $mpi_name (first time: a few minutes)"
+build_mpi4py() {
     MPICC=$MPICC $PIP install $CACHE $reinstall --no-build-isolation --no-binary mpi4py "mpi4py==$MPI4PY_VERSION"
-fi
-if ! have h5py "$H5PY_VERSION"; then
-    say "h5py $H5PY_VERSION against parallel HDF5 $hdf5_version (first time: several minutes)"
+}
+build_h5py() {  # $@: more pip options
     env HDF5_MPI=ON CC="$MPICC" ${HDF5_DIR:+HDF5_DIR=$HDF5_DIR} ${HDF5_PKGCONFIG_NAME:+HDF5_PKGCONFIG_NAME=$HDF5_PKGCONFIG_NAME} \
-        $PIP install $CACHE $reinstall --no-build-isolation --no-binary h5py "h5py==$H5PY_VERSION"
-fi
-if ! have mpi4py-fft "$MPI4PY_FFT_VERSION"; then
-    say "mpi4py-fft $MPI4PY_FFT_VERSION against FFTW"
-    $PIP install $CACHE $reinstall --no-build-isolation --no-binary mpi4py-fft "mpi4py-fft==$MPI4PY_FFT_VERSION"
+        $PIP install $CACHE $reinstall "$@" --no-build-isolation --no-binary h5py "h5py==$H5PY_VERSION"
+}
+build_fft() {  # $@: more pip options
+    $PIP install $CACHE $reinstall "$@" --no-build-isolation --no-binary mpi4py-fft "mpi4py-fft==$MPI4PY_FFT_VERSION"
+}
+
+# Debian stack: PyPI's mpi4py wheel loads the MPICH ABI's libmpi.so.12, looked for first in
+# $VENV/lib; Debian's MPICH has only libmpich.so.12 (a symlink to it would not do: the loader
+# matches a loaded library by its soname).  The stub: an empty library, soname libmpi.so.12,
+# that needs libmpich.so.12.  True when the wheel's mpi4py then runs on MPICH.
+mpich_wheel() {
+    "$MPICC" -shared -Wl,-soname,libmpi.so.12 -Wl,--no-as-needed -o "$VENV/lib/libmpi.so.12" &&
+        $PIP install $reinstall --only-binary mpi4py "mpi4py==$MPI4PY_VERSION" &&
+        $PY -c 'import sys; from mpi4py import MPI; sys.exit("MPICH" not in MPI.Get_library_version())'
+}
+
+# phagompi's dependencies and test extras other than numpy, mpi4py, h5py and mpi4py-fft
+other_deps() {
+    $PY - <<'EOF'
+import re
+import tomllib
+project = tomllib.load(open("pyproject.toml", "rb"))["project"]
+skip = {"numpy", "mpi4py", "h5py", "mpi4py-fft"}
+print(" ".join(d for d in project["dependencies"] + project["optional-dependencies"]["test"]
+               if re.match(r"[A-Za-z0-9._-]+", d).group().lower() not in skip))
+EOF
+}
+
+# Debian stack, after mpi4py: h5py (a compile per core) and mpi4py-fft built side by side,
+# without debug information (-g0: half the compile time, the same code), while phagompi's other
+# dependencies install beside them, numpy held at the version the two are built against.
+debian_builds() {
+    local jobs="" j failed="" cores
+    cores=$(nproc 2>/dev/null || echo 1)
+    printf '[build_ext]\nparallel = %s\n' "$cores" > "$TMP/build_ext.cfg"
+    printf 'numpy==%s\n' "$($PY -c 'import numpy; print(numpy.__version__)')" > "$TMP/numpy.txt"
+    export CFLAGS="${CFLAGS:+$CFLAGS }-g0"
+    if ! have h5py "$H5PY_VERSION"; then
+        say "h5py $H5PY_VERSION against parallel HDF5 $hdf5_version, $cores compiles at once (first time: minutes)"
+        DIST_EXTRA_CONFIG=$TMP/build_ext.cfg build_h5py --no-deps > "$TMP/h5py.log" 2>&1 &
+        jobs="$jobs h5py:$!"
+    fi
+    if ! have mpi4py-fft "$MPI4PY_FFT_VERSION"; then
+        say "mpi4py-fft $MPI4PY_FFT_VERSION against FFTW, beside it"
+        build_fft --no-deps > "$TMP/mpi4py-fft.log" 2>&1 &
+        jobs="$jobs mpi4py-fft:$!"
+    fi
+    say "phagompi's other dependencies, beside them"
+    # shellcheck disable=SC2046 (one word a requirement)
+    $PIP install -c "$TMP/numpy.txt" $(other_deps) > "$TMP/deps.log" 2>&1 &
+    jobs="$jobs deps:$!"
+    for j in $jobs; do
+        wait "${j#*:}" && continue
+        failed="$failed ${j%%:*}"
+        printf '[setup] %s failed, its last lines:\n' "${j%%:*}" >&2
+        tail -n 15 "$TMP/${j%%:*}.log" >&2
+    done
+    [ -z "$failed" ] || die "failed:$failed (their last lines above)"
+}
+
+if [ "$stack" = debian ]; then
+    if ! have mpi4py "$MPI4PY_VERSION"; then
+        say "mpi4py $MPI4PY_VERSION: PyPI's wheel, on $mpi_name through $VENV/lib/libmpi.so.12"
+        if ! mpich_wheel; then
+            say "  the wheel does not run on $mpi_name: mpi4py from source (first time: a few minutes)"
+            rm -f "$VENV/lib/libmpi.so.12"
+            reinstall="--force-reinstall --no-deps" build_mpi4py
+        fi
+    fi
+    debian_builds
+else
+    if ! have mpi4py "$MPI4PY_VERSION"; then
+        say "mpi4py $MPI4PY_VERSION against $mpi_name (first time: a few minutes)"
+        build_mpi4py
+    fi
+    if ! have h5py "$H5PY_VERSION"; then
+        say "h5py $H5PY_VERSION against parallel HDF5 $hdf5_version (first time: several minutes)"
+        build_h5py
+    fi
+    if ! have mpi4py-fft "$MPI4PY_FFT_VERSION"; then
+        say "mpi4py-fft $MPI4PY_FFT_VERSION against FFTW"
+        build_fft
+    fi
 fi
 printf '%s\n' "$stack_id" > "$stack_file"
 
