@@ -303,7 +303,7 @@ EOF
 # dependencies install beside them, numpy held at the version the two are built against.
 debian_builds() {
     local jobs="" j failed="" cores
-    cores=$(nproc 2>/dev/null || echo 1)
+    cores=$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc 2>/dev/null || echo 1)  # nproc heeds these
     printf '[build_ext]\nparallel = %s\n' "$cores" > "$TMP/build_ext.cfg"
     printf 'numpy==%s\n' "$($PY -c 'import numpy; print(numpy.__version__)')" > "$TMP/numpy.txt"
     export CFLAGS="${CFLAGS:+$CFLAGS }-g0"
