@@ -7,9 +7,11 @@
 * pytest-mpi's closing "MPI Information" section (on every rank: the MPI library's whole build
   configuration, MPICH's ``MPICH CC: ...`` lines, and mpi4py's settings) is replaced by one
   line from rank 0.
-* Under pytest-xdist (``make test-serial``: ``-n 2``) a test marked ``alone`` runs with no other
-  test beside it: it times itself (a signal's stop within seconds, a wall-clock bound) or its
-  ranks need the cores (an oversubscribed 2-rank launch).  Each worker holds a shared lock on
+* Under pytest-xdist (``make test-serial``: a worker per core) a test marked ``alone`` runs with
+  no other test beside it: it starts 2 ranks and times them (a signal's stop within seconds, a
+  checkpoint before Open MPI's SIGKILL), and beside another test they would share 2 cores with
+  it.  (A 1-rank test that starts a child waits for it: the child has the worker's core.)
+  Each worker holds a shared lock on
   one file while it runs a test, an ``alone`` test the exclusive one; a second lock, taken
   briefly by every test, lets a waiting ``alone`` test in before the next shared one.
 * Open MPI's start-up on one rank without mpirun (a singleton) puts its own variables
@@ -50,7 +52,7 @@ _drop_singleton_environment()
 def pytest_configure(config):
     config.addinivalue_line("markers", "mpi4: the 4-rank (2x2 pencil) check, run by make test-mpi4")
     config.addinivalue_line("markers", "alone: under pytest-xdist, run with no other test beside "
-                            "it (it times itself, or its ranks need the cores)")
+                            "it (it starts 2 ranks and times them)")
     if MPI.COMM_WORLD.Get_size() > 1 and not config.getoption("--with-mpi", default=False):
         raise pytest.UsageError("running on %d ranks without --with-mpi would skip every MPI test"
                                 % MPI.COMM_WORLD.Get_size())

@@ -166,7 +166,7 @@ def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(tmp_path):
     assert [float(x["t"]) for x in rows] == pytest.approx([0.5 * i for i in range(5)])
 
 
-@pytest.mark.alone      # 2 ranks that must write the checkpoint before the SIGKILL (Open MPI)
+@pytest.mark.alone      # 2 ranks, whose checkpoint must beat Open MPI's SIGKILL: no test beside
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGUSR1], ids=["SIGTERM", "SIGUSR1"])
 def test_a_signal_to_mpirun_checkpoints_and_resumes_on_two_ranks(tmp_path, signum):
     # Open MPI's mpirun forwards SIGTERM too, and SIGKILLs the ranks odls_base_sigkill_timeout

@@ -165,7 +165,6 @@ def test_spectral_convergence_in_the_pedestal_phase():
     assert e[0] / e[2] > 1000
 
 
-@pytest.mark.alone                      # its wall-clock bound
 def test_fig5_reaches_maximum_engulfment_and_stops_at_the_range_limit():
     scene = load_reduced_scene("fig5", ["numerics.n=256"])
     from phagompi.reduced.run import solve_scene

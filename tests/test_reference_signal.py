@@ -12,10 +12,6 @@ import subprocess
 import sys
 import time
 
-import pytest
-
-pytestmark = pytest.mark.alone          # it times the stop after its signal
-
 SETS = ["--set", "grid.n=24", "--set", "grid.dx=1.6", "--set", "time.t_end=0.5",
         "--set", "numerics.reference_dt=0.05"]
 

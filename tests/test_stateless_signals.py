@@ -16,7 +16,8 @@ import pytest
 
 from launcher import mpirun, mpirun_env, stop_status
 
-pytestmark = pytest.mark.alone          # each test times the stop after its signal
+# 2 ranks and a timed stop: with another test beside them, 3 processes on 2 cores
+ALONE = pytest.mark.alone
 
 
 def _descendants(pid):
@@ -63,8 +64,10 @@ def _start(cmd, ranks, env, cwd):
 
 @pytest.mark.parametrize("ranks,args,signum", [
     (1, ["bench", "fft", "--n", "32", "--repeat", "10000000"], signal.SIGTERM),
-    (2, ["bench", "step", "--n", "32", "--steps", "10000000"], signal.SIGTERM),
-    (2, ["reduced-vs-3d", "--dx", "1.0", "--dt", "1e-6", "--times", "1e-6,1e-3"], signal.SIGUSR1),
+    pytest.param(2, ["bench", "step", "--n", "32", "--steps", "10000000"], signal.SIGTERM,
+                 marks=ALONE),
+    pytest.param(2, ["reduced-vs-3d", "--dx", "1.0", "--dt", "1e-6", "--times", "1e-6,1e-3"],
+                 signal.SIGUSR1, marks=ALONE),
 ], ids=["bench-fft-1", "bench-step-2", "reduced-vs-3d-2"])
 def test_a_stateless_command_stops_on_a_signal_with_one_line(tmp_path, ranks, args, signum):
     cmd = [sys.executable, "-m", "phagompi.commands.cli", *args, *(
@@ -86,7 +89,7 @@ def test_a_stateless_command_stops_on_a_signal_with_one_line(tmp_path, ranks, ar
     assert not (tmp_path / "rv").exists()
 
 
-@pytest.mark.parametrize("ranks", [1, 2])
+@pytest.mark.parametrize("ranks", [1, pytest.param(2, marks=ALONE)])
 def test_a_signal_during_the_static_relaxation_stops_the_run_at_once(tmp_path, ranks):
     """The static fields' relaxation (minutes at 256^3, cold cache) polls the flag after each
     of its steps: before, a run signalled there was killed by the signal (exit -15 at 1 rank,
