@@ -1,0 +1,27 @@
+"""The uptake diagram's committed table (docs/data/uptake-diagram.csv) as the markdown table of
+docs/reproduction.md ("The diagram, case by case, settled"), one row per finished case.
+
+    .venv/bin/python benchmarks/diagram_table.py [docs/data/uptake-diagram.csv]
+"""
+
+import csv
+import sys
+
+
+def main(path="docs/data/uptake-diagram.csv"):
+    with open(path, newline="") as f:
+        rows = sorted(csv.DictReader(f), key=lambda r: (float(r["particles.0.radius"]),
+                                                        float(r["model.alpha"])))
+    print("| alpha | r_p | status | t_end (s) | A(t_end) | A_inf +- err | flag | dx (grid) | "
+          "worst tail | wall (s) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        err = f"{float(r['A_inf']):.4f} +- {float(r['A_inf_err']):.4f}" if r["A_inf"] else "-"
+        print(f"| {float(r['model.alpha']):g} | {float(r['particles.0.radius']):g} | "
+              f"{r['status']} | {float(r['t_end']):g} | {float(r['A_final']):.4f} | {err} | "
+              f"{r['A_inf_flag'] or '-'} | {float(r['dx']):g} ({r['n']}) | "
+              f"{float(r['worst_tail']):.1e} | {float(r['wall_s']):.0f} |")
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:2])
