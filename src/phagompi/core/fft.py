@@ -320,18 +320,9 @@ class PaddedEngine(PFFTShapes):
         return out
 
 
-class SerialEngine:
-    """One rank: ``xp.fft`` (numpy or cupy) on whole arrays; no 3/2 padding."""
-
-    def __init__(self, xp, shape, real_dtype, padding=None):
-        if padding is not None:
-            raise ValueError(f"numerics.dealias = '3/2' needs mpi4py-fft; not available with "
-                             f"{xp.__name__}.fft")
-        self.xp = xp
-        self.name = f"{xp.__name__}.fft"
-        self._shape = tuple(shape)
-        self._spec = (shape[0], shape[1], shape[2] // 2 + 1)
-        self.scale = 1.0 / float(numpy.prod(shape))
+class SerialShapes:
+    """Shapes and slices of a one-rank engine holding the whole box (``_shape`` real,
+    ``_spec`` spectral): the interface the grid reads."""
 
     def shape(self, forward_output=True):
         return self._spec if forward_output else self._shape
@@ -344,6 +335,20 @@ class SerialEngine:
 
     def subcomm_sizes(self):
         return (1, 1, 1)
+
+
+class SerialEngine(SerialShapes):
+    """One rank: ``xp.fft`` (numpy or cupy) on whole arrays; no 3/2 padding."""
+
+    def __init__(self, xp, shape, real_dtype, padding=None):
+        if padding is not None:
+            raise ValueError(f"numerics.dealias = '3/2' needs mpi4py-fft; not available with "
+                             f"{xp.__name__}.fft")
+        self.xp = xp
+        self.name = f"{xp.__name__}.fft"
+        self._shape = tuple(shape)
+        self._spec = (shape[0], shape[1], shape[2] // 2 + 1)
+        self.scale = 1.0 / float(numpy.prod(shape))
 
     def empty(self, shape, dtype, zero=True):
         if self.xp is numpy:

@@ -24,7 +24,7 @@ import numpy
 import scipy.fft
 
 from phagompi.core.basis import MIRROR, SCALAR
-from phagompi.core.fft import PFFTShapes, plan_transfers, transfer_method
+from phagompi.core.fft import PFFTShapes, SerialShapes, plan_transfers, transfer_method
 from phagompi.core.kernels.r2r import HalfLength
 from phagompi.core.placement import aligned_like, staggered_empty
 
@@ -163,7 +163,7 @@ class MirrorEngine(PFFTShapes):
         return out
 
 
-class SerialMirrorEngine:
+class SerialMirrorEngine(SerialShapes):
     """One rank without mpi4py-fft: numpy's real FFT along the last axis, the mirrored axes by
     parity, numpy's complex FFT along a periodic first or second axis."""
 
@@ -174,18 +174,6 @@ class SerialMirrorEngine:
         self._shape = basis.shape
         self._spec = basis.spectral_shape
         self.scale = 1.0 / float(numpy.prod(basis.full_shape))
-
-    def shape(self, forward_output=True):
-        return self._spec if forward_output else self._shape
-
-    def global_shape(self, forward_output=False):
-        return self.shape(forward_output)
-
-    def local_slice(self, forward_output=True):
-        return tuple(slice(0, n) for n in self.shape(forward_output))
-
-    def subcomm_sizes(self):
-        return (1, 1, 1)
 
     def empty(self, shape, dtype, zero=True):
         return staggered_empty(tuple(shape), dtype, zero)

@@ -245,15 +245,19 @@ def newest_valid(directory, comm, log=None):
     raise NoCheckpoint(f"{directory}: no valid checkpoint ({why})")
 
 
+def _open_collective(path, grid):
+    """The checkpoint ``path`` opened for reading by every rank of ``grid`` (MPI-IO)."""
+    try:
+        return h5py.File(path, "r", driver="mpio", comm=grid.comm)
+    except OSError as exc:
+        raise CheckpointError(f"{path}: not a readable HDF5 file ({exc})") from None
+
+
 def load_arrays(path, grid, names, bodies):
     """Read the state (spectral) and static fields for this rank's decomposition, verified."""
     path = Path(path)
     state, static = [], {}
-    try:
-        f = h5py.File(path, "r", driver="mpio", comm=grid.comm)
-    except OSError as exc:
-        raise CheckpointError(f"{path}: not a readable HDF5 file ({exc})") from None
-    with f:
+    with _open_collective(path, grid) as f:
         for name in names:
             arr = _read_distributed(f, f"state/{name}", grid, grid.spectral_slices, path)
             state.append(grid.xp.ascontiguousarray(arr.astype(grid.complex_dtype)))
@@ -327,11 +331,7 @@ def load_resampled(path, grid, names, old_shape):
     maps = [_mode_map(old_shape[a], grid.shape[a], grid.spectral_slices[a], a == 2)
             for a in range(3)]
     state = []
-    try:
-        f = h5py.File(path, "r", driver="mpio", comm=grid.comm)
-    except OSError as exc:
-        raise CheckpointError(f"{path}: not a readable HDF5 file ({exc})") from None
-    with f:
+    with _open_collective(path, grid) as f:
         for name in names:
             key = f"state/{name}"
             if key not in f:
