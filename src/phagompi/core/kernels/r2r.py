@@ -1,11 +1,10 @@
 """DCT-I and DST-I along one axis of a complex array, each by one complex FFT of half the
 length, with compiled loops before and after it (numba).
 
-FFTW's REDFT00 computes a DCT-I of n + 1 points through a real transform of 2n points, and on a
-complex array it runs twice (real and imaginary parts): as much work per line as the full
-box's complex FFT of 2n points, so a mirrored axis saved nothing on its own stage (measured:
-0.65 ms for a 29 x 29 x 37 complex array along axis 0, against 0.29 ms for the full box's
-56 x 56 x 37 complex FFT).  The classic reduction (the ``cosft1``/``sinft`` of Numerical
+FFTW's REDFT00 on a complex array (real and imaginary parts, two real lines each) saved
+nothing on a mirrored stage (measured: 0.65 ms for a 29 x 29 x 37 complex array along axis 0,
+against 0.29 ms for the full box's 56 x 56 x 37 complex FFT; why, a guess: it goes through a
+real transform of 2n points).  The classic reduction (the ``cosft1``/``sinft`` of Numerical
 Recipes, 12.3) needs one real FFT of n points per real line; the two lines of a complex array
 (real and imaginary parts) go through one complex FFT of n points together.  With
 ``a_j = x_j``, ``b_j = x_{n-j}``, ``s_j = sin(pi j / n)``, ``c_j = cos(pi j / n)`` (j = 0..n-1)
