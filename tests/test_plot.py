@@ -229,6 +229,35 @@ def test_uptake_heatmap_puts_each_case_in_its_cell(tmp_path):
     assert [p.name for p in out] == ["uptake.png"] and out[0].stat().st_size > 20_000
 
 
+def test_a_partly_filled_table_shows_the_sweeps_missing_cells(tmp_path, capsys):
+    """A committed table (a CSV file, finished rows only) framed by the sweep's levels: a level
+    with no row at all gets its column and row, empty and masked; the rows keep their cells."""
+    from phagompi.commands import cli
+
+    sweep = write_summary(tmp_path / "sweep")
+    table = tmp_path / "table.csv"
+    table.write_text((sweep / "summary.csv").read_text())
+    levels = {"model.alpha": [1.0, 2.0, 4.0, 8.0], "particles.0.radius": [3.0, 5.0, 11.0]}
+    xkey, xs, ykey, ys, value, flag, status = plotting.uptake_table(table, levels)
+    assert (xs, ys) == ([1, 2, 4, 8], [3, 5, 11])
+    assert status[:, 3].tolist() == ["missing"] * 3 and status[2].tolist() == ["missing"] * 4
+    assert numpy.isnan(value[2]).all() and value[0, 0] == pytest.approx(0.13)
+    fig = plotting.plot_uptake(table, levels=levels)
+    shown = next(c for c in fig.axes[0].collections if c.get_gid() == "uptake").get_array()
+    assert int((~numpy.ma.getmaskarray(shown)).sum()) == 5          # 6 rows, one failed
+    assert "missing" not in [t.get_text() for t in fig.axes[0].texts]
+    with pytest.raises(ValueError, match="the sweep varies model.beta"):
+        plotting.uptake_table(table, {"model.beta": [1.0]})
+    with pytest.raises(ValueError, match="--kind uptake only"):
+        plotting.make_plots([table], "A", tmp_path / "o")
+    assert cli.main(["plot", str(table), "--kind", "uptake", "--out", str(tmp_path / "p")]) == 0
+    assert (tmp_path / "p" / "uptake.png").stat().st_size > 20_000
+    notes = tmp_path / "notes.txt"
+    notes.write_text("x")
+    assert cli.main(["plot", str(notes), "--kind", "uptake"]) == 2
+    assert "neither a directory nor a sweep table" in capsys.readouterr().err
+
+
 def test_bad_input_is_one_line_value_error(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()

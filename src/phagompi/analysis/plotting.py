@@ -214,18 +214,28 @@ def _kinds_for(dirs, kind, reference):
 
 
 def make_plots(dirs, kind="all", out=None, formats=("png",), label=None, reference=None,
-               loglog=False, time=None, index=None, view=(25.0, -60.0), plane="auto", dpi=170):
-    """Write the figures of ``kind`` for the run directories ``dirs``; returns the paths."""
+               loglog=False, time=None, index=None, view=(25.0, -60.0), plane="auto", dpi=170,
+               levels=None):
+    """Write the figures of ``kind`` for the run directories ``dirs`` (for ``uptake`` also a
+    sweep table, a CSV file; ``levels``: the sweep's {key: values}, so cells without a row show
+    as missing); returns the paths."""
     if kind not in KINDS + ("all",):
         raise InputError(f"--kind {kind!r}: unknown; choose one of {', '.join(KINDS + ('all',))}")
     bad = [f for f in formats if f not in ("png", "pdf", "svg")]
     if bad:
         raise InputError(f"--format {bad[0]!r}: choose png, pdf or svg")
     dirs = [Path(d) for d in dirs]
-    missing = [d for d in dirs if not d.is_dir()]
+    tables = [d for d in dirs if d.is_file() and d.suffix == ".csv"]
+    if tables and kind != "uptake":
+        raise InputError(f"{tables[0]}: a table plots with --kind uptake only")
+    missing = [d for d in dirs if not d.is_dir() and d not in tables]
     if missing:
-        raise InputError(f"{missing[0]}: no such directory")
-    out = Path(out) if out else (dirs[0] / "plots" if len(dirs) == 1 else Path("plots"))
+        raise InputError(f"{missing[0]}: no such directory" if not missing[0].exists()
+                         else f"{missing[0]}: neither a directory nor a sweep table (.csv)")
+    if levels and kind != "uptake":
+        raise InputError("--sweep: frames the uptake map only; give --kind uptake")
+    default = dirs[0].parent / "plots" if dirs[0] in tables else dirs[0] / "plots"
+    out = Path(out) if out else (default if len(dirs) == 1 else Path("plots"))
     kinds = _kinds_for(dirs, kind, reference)
     figures = []
     all_mode = kind == "all"
@@ -241,7 +251,7 @@ def make_plots(dirs, kind="all", out=None, formats=("png",), label=None, referen
         elif k == "uptake":
             sweeps = [d for d in dirs if SweepDirectory.holds_summary(d)] if all_mode else dirs
             for d in sweeps:
-                figures.append((_prefixed(d, "uptake", len(sweeps)), plot_uptake(d)))
+                figures.append((_prefixed(d, "uptake", len(sweeps)), plot_uptake(d, levels=levels)))
         else:
             snapdirs = [d for d in dirs if RunDirectory(d).has_snapshots()] if all_mode else dirs
             for d in snapdirs:

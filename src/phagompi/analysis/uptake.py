@@ -18,10 +18,12 @@ def _number(text):
         return math.nan
 
 
-def uptake_table(summary):
-    """From a sweep's summary.csv (or its directory): (xkey, xs, ykey, ys, value, flag, status),
-    ``value[j, i]`` at ``ys[j], xs[i]``: A_inf, else A_final; ``flag``/``status`` as strings.
-    The swept key ending in ``alpha`` goes on x; levels sort as numbers (or as text)."""
+def uptake_table(summary, levels=None):
+    """From a sweep's summary.csv, its directory or a committed table of finished cases:
+    (xkey, xs, ykey, ys, value, flag, status), ``value[j, i]`` at ``ys[j], xs[i]``: A_inf, else
+    A_final; ``flag``/``status`` as strings.  The swept key ending in ``alpha`` goes on x;
+    levels sort as numbers (or as text).  ``levels`` ({key: values}, e.g. the sweep's ``vary``)
+    adds the levels no row has, so a partly filled table shows its missing cells."""
     rows, keys = SweepDirectory.read_summary(summary)
     if len(keys) not in (1, 2):
         raise InputError(f"{summary}: uptake needs a sweep over one or two keys, it varies {len(keys)} "
@@ -34,8 +36,15 @@ def uptake_table(summary):
         return r[key] if key in text_keys else _number(r[key])
 
     text_keys = {k for k in keys if any(math.isnan(_number(r[k])) for r in rows)}
-    xs = sorted({level(xkey, r) for r in rows})
-    ys = sorted({level(ykey, r) for r in rows}) if ykey else [""]
+    levels = levels or {}
+    missing = sorted(set(levels) - set(keys))
+    if missing:
+        raise InputError(f"{summary}: the sweep varies {missing[0]}, which the table does not")
+    def extra(key):
+        return [v if key in text_keys else float(v) for v in levels.get(key, ())]
+
+    xs = sorted({level(xkey, r) for r in rows} | set(extra(xkey)))
+    ys = sorted({level(ykey, r) for r in rows} | set(extra(ykey))) if ykey else [""]
     value = numpy.full((len(ys), len(xs)), math.nan)
     flag = numpy.full(value.shape, "", dtype=object)
     status = numpy.full(value.shape, "missing", dtype=object)
@@ -48,10 +57,11 @@ def uptake_table(summary):
     return xkey, xs, ykey, ys, value, flag, status
 
 
-def plot_uptake(summary, ax=None):
+def plot_uptake(summary, ax=None, levels=None):
     """Heatmap of the final engulfment A_inf over two swept keys (Fig. 2C); cells whose A_inf
-    flag is not ``ok`` hatched, failed cases grey; returns the figure."""
-    xkey, xs, ykey, ys, value, flag, status = uptake_table(summary)
+    flag is not ``ok`` hatched, failed or missing cases grey with their status; ``levels``: see
+    :func:`uptake_table`; returns the figure."""
+    xkey, xs, ykey, ys, value, flag, status = uptake_table(summary, levels)
     fig, ax = new_axes(ax, size=(6.0, 4.6))
     ok = numpy.isin(status.astype(str), SUCCESS) & numpy.isfinite(value)
     shown = numpy.ma.masked_where(~ok, value)
@@ -62,7 +72,9 @@ def plot_uptake(summary, ax=None):
     for j in range(len(ys)):
         for i in range(len(xs)):
             if not ok[j, i]:
-                ax.text(i, j, str(status[j, i]), ha="center", va="center", fontsize=7, color="0.2")
+                if status[j, i] != "missing":          # a missing cell stays grey and empty
+                    ax.text(i, j, str(status[j, i]), ha="center", va="center", fontsize=6,
+                            color="0.2")
                 continue
             if flag[j, i] not in ("ok", ""):
                 ax.add_patch(_hatch(i, j))
@@ -75,8 +87,9 @@ def plot_uptake(summary, ax=None):
         ax.set_ylabel(_axis_name(ykey))
     fig.colorbar(mesh, ax=ax, label=r"$A(t\to\infty)$")
     if (flag[ok] != "ok").any() or not ok.all():
-        ax.set_title("hatched: A_inf flag not ok (A_final where no A_inf); grey: failed",
-                     fontsize=8)
+        done = int(ok.sum())
+        ax.set_title(f"{done} of {ok.size} cells; hatched: A_inf flag not ok (A_final where no "
+                     f"A_inf); grey: no row yet, or its status", fontsize=8)
     return fig
 
 

@@ -168,11 +168,12 @@ def cmd_inspect(args):
 
 
 #: The paths each command takes, checked before it runs (:func:`check_paths`): ``file`` a file
-#: to read, ``dir`` a directory to read, ``out`` a directory to write (made where missing).
+#: to read, ``dir`` a directory to read, ``table`` a directory or a sweep table (a .csv file),
+#: ``out`` a directory to write (made where missing).
 #: Scene, sweep and reduced-scene files are checked where they are read (setup/scene.py).
 PATHS = {"run": (("out", "out"),), "resume": (("directory", "dir"), ("checkpoint", "file")),
          "inspect": (("files", "file"),),
-         "plot": (("dirs", "dir"), ("reference", "dir"), ("out", "out")),
+         "plot": (("dirs", "table"), ("reference", "dir"), ("out", "out")),
          "sweep": (("out", "out"),), "reduced": (("out", "out"),), "reduced-vs-3d": (("out", "out"),)}
 
 
@@ -204,7 +205,9 @@ def check_paths(args):
                 raise InputError(f"{name}: is a directory, not a file")
             if kind == "dir" and not p.is_dir():
                 raise InputError(f"{name}: is a file, not a directory")
-            if not os.access(p, os.R_OK | (os.X_OK if kind == "dir" else 0)):
+            if kind == "table" and not p.is_dir() and p.suffix != ".csv":
+                raise InputError(f"{name}: is a file, neither a directory nor a sweep table (.csv)")
+            if not os.access(p, os.R_OK | (os.X_OK if p.is_dir() else 0)):
                 raise InputError(f"{name}: cannot be read (permission denied)")
 
 
