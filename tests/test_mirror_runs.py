@@ -90,7 +90,7 @@ def test_a_scene_that_breaks_the_planes_is_refused():
         preflight(tilted, COMM_WORLD)
 
 
-def test_a_symmetric_run_resumes_bit_for_bit_and_refuses_another_box(tmp_path):
+def test_a_symmetric_run_resumes_bit_for_bit_and_refuses_another_symmetry(tmp_path):
     from phagompi.commands import cli
 
     sets = SMALL + ["grid.symmetry=xy", "output.checkpoint_every=0.5", "time.t_end=1.0"]
@@ -103,9 +103,31 @@ def test_a_symmetric_run_resumes_bit_for_bit_and_refuses_another_box(tmp_path):
     # another box is refused in one line, exit 2, the run left as it was
     assert cli.main(["resume", str(tmp_path / "halves"), "--set", "grid.symmetry=none",
                      "--set", "time.t_end=1.5"]) == 2
-    assert cli.main(["resume", str(tmp_path / "halves"), "--set", "grid.dx=0.4",
-                     "--set", "grid.n=[64,64,64]", "--set", "time.t_end=1.5"]) == 2
     assert rows(tmp_path / "halves") == b
+
+
+def test_a_quarter_box_moved_onto_a_finer_grid_is_the_full_box_moved(tmp_path):
+    """``resume --set grid.dx --set grid.n`` on the quarter box: the resampled cosine and sine
+    series and the rest of the run are the full box's regridded run, row by row."""
+    from phagompi.commands import cli
+
+    finer = ["--set", "grid.n=[48,48,48]", "--set", f"grid.dx={25.6 / 48!r}",
+             "--set", "time.t_end=1.0"]
+    out = {}
+    for sym in ("none", "xy"):
+        out[sym] = tmp_path / sym
+        sets = SMALL + [f"grid.symmetry={sym}", "output.checkpoint_every=0.5", "time.t_end=0.5"]
+        assert phagompi.run(load_scene("demo", sets), out=str(out[sym])).ok
+        assert cli.main(["resume", str(out[sym]), *finer]) == 0
+        assert "regridded: the checkpoint's 32x32x32 grid" in (out[sym] / "run.log").read_text()
+    full, quarter = rows(out["none"]), rows(out["xy"])
+    assert len(full) == len(quarter) == 5 and float(full[-1]["t"]) == 1.0
+    compared = 0
+    for a, b in zip(full, quarter):
+        for key in COMPARED:
+            assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-10, abs=1e-14), (a["t"], key)
+            compared += 1
+    assert compared == 5 * len(COMPARED)
 
 
 def test_snapshots_of_a_symmetric_run_are_the_full_box_s(tmp_path):

@@ -73,6 +73,48 @@ def test_the_old_grids_nyquist_mode_becomes_its_trigonometric_interpolant(tmp_pa
     gn.close()
 
 
+def mirror_field(g, parity):
+    """A band-limited field (modes |m| < 5) of ``parity`` about the mirror planes of x and y:
+    cosines along an even axis, sines along an odd one."""
+    x, y, z = g.coordinates()
+    L = g.lengths
+
+    def along(axis, m, c):
+        arg = 2 * math.pi * m * c / L[axis]
+        return np.sin(arg) if parity[axis] else np.cos(arg)
+    u = (0.3 * along(0, 1, x) * along(1, 3, y)
+         + 0.2 * along(0, 2, x) * along(1, 1, y) * np.cos(2 * math.pi * 4 * z / L[2] + 0.7)
+         + 0.1 * along(0, 4, x) * along(1, 2, y) * np.sin(2 * math.pi * 2 * z / L[2]))
+    return u + (0.4 if not any(parity[:2]) else 0.0)
+
+
+@pytest.mark.parametrize("old, new", [((12, 12, 10), (18, 18, 15)), ((18, 18, 15), (12, 12, 10))])
+def test_a_band_limited_mirror_state_of_each_parity_is_the_same_function(tmp_path_factory, old,
+                                                                         new):
+    """On the quarter box (grid.symmetry xy), finer and coarser: every parity of x and y."""
+    tmp = shared_tmp(tmp_path_factory, f"resample-mirror-{old[0]}-{new[0]}")
+    L = 12.0
+    go, gn = Grid(old, L / old[0], symmetry="xy"), Grid(new, L / new[0], symmetry="xy")
+    parities = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (1, 1, 0)]
+
+    def nyquist(g):        # the old grid's Nyquist cosine along x, where the new grid is finer
+        x = g.coordinates()[0]
+        return 0.25 * np.cos(2 * math.pi * (old[0] // 2) * x / L) if new[0] > old[0] else 0.0
+    states = [go.forward(mirror_field(go, p) + (nyquist(go) if p == (0, 0, 0) else 0.0),
+                         parity=p) for p in parities]
+    path = checkpoint_of(tmp, go, states)
+    got = load_resampled(path, gn, [f"u{i}" for i in range(4)], old)
+    compared = 0
+    for s, p in zip(got, parities):
+        want = mirror_field(gn, p) + (nyquist(gn) if p == (0, 0, 0) else 0.0)
+        assert gn.norm_inf(want) > 0.1
+        assert gn.norm_inf(gn.backward(s, parity=p) - want) < 1e-13, p
+        compared += gn.comm.allreduce(want.size)
+    assert compared == 4 * (new[0] // 2 + 1) * (new[1] // 2 + 1) * new[2]   # every kept point
+    go.close()
+    gn.close()
+
+
 SMALL = ["cell.radius=5", "particles.0.radius=2", "cell.center=[12.8,12.8,11.0]",
          "numerics.reference=none", "output.checkpoint_wall=0", "time.output_every=0.25",
          "time.progress_every=1", "time.scheme=adaptive", "time.tol=1e-5"]

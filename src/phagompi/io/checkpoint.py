@@ -324,11 +324,15 @@ def load_resampled(path, grid, names, old_shape):
     ``old_shape``), resampled onto ``grid`` by spectral interpolation: the Fourier coefficients
     of the modes both grids hold are copied (zero padding onto a finer grid, truncation onto a
     coarser one; see :func:`_mode_map` for the Nyquist modes).  A band-limited field the old
-    grid resolves is the same function on the new one to round-off.  Each dataset's checksum
-    is verified; every rank reads only the old modes its own pencil needs."""
+    grid resolves is the same function on the new one to round-off.  On a mirrored axis
+    (``grid.symmetry``; both grids mirrored alike, ``old_shape`` the full box's) the cosine and
+    sine coefficients are the unfolded field's Fourier coefficients of modes m >= 0, so they
+    move as the real-to-complex axis's do, whatever the field's parity.  Each dataset's
+    checksum is verified; every rank reads only the old modes its own pencil needs."""
     path = Path(path)
     old_shape = tuple(int(n) for n in old_shape)
-    maps = [_mode_map(old_shape[a], grid.shape[a], grid.spectral_slices[a], a == 2)
+    half = [a == 2 or a in grid.basis.mirrored for a in range(3)]   # modes 0..n/2 stored
+    maps = [_mode_map(old_shape[a], grid.shape[a], grid.spectral_slices[a], half[a])
             for a in range(3)]
     state = []
     with _open_collective(path, grid) as f:
@@ -336,7 +340,7 @@ def load_resampled(path, grid, names, old_shape):
             key = f"state/{name}"
             if key not in f:
                 raise CheckpointError(f"{path}: dataset {key} is missing (truncated or incomplete file)")
-            want = (old_shape[0], old_shape[1], old_shape[2] // 2 + 1)
+            want = tuple(n // 2 + 1 if h else n for n, h in zip(old_shape, half))
             if tuple(f[key].shape) != want:
                 raise CheckpointError(f"{path}: dataset {key} has shape {f[key].shape}, not the "
                                       f"{want} of its grid {list(old_shape)}")

@@ -72,10 +72,6 @@ def resume_run(directory, overrides=(), checkpoint=None, comm=None):
     check_schedules(scene)
     old_n = list(saved_grid_n(saved, scene))
     regrid = old_n != list(scene["grid"]["n"])
-    if regrid and scene["grid"]["symmetry"] != "none":
-        raise CheckpointError(f"{rundir}: a resume onto another grid takes a full box "
-                              f"(grid.symmetry = 'none'), not grid.symmetry = "
-                              f"{scene['grid']['symmetry']!r}")
     if regrid and scene["output"]["snapshot_every"] > 0:
         raise CheckpointError(f"{rundir}: a resume onto another grid writes no snapshots (its "
                               "snapshots and their XDMF index hold one grid): add --set "
