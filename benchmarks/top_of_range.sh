@@ -4,15 +4,16 @@
 # dx 0.8 to its figure's time, on the full box, with the resolution monitor: a case whose tail
 # crosses output.tail_threshold (5e-3), or that stops unstable, continues on the 1.5x finer
 # grid from its last checkpoint before the crossing (`phagompi sweep --refine 1`).  Each scene
-# is a two-case sweep over model.alpha; its finished rows go into docs/data/top-of-range/SCENE.csv,
-# which a later run skips.
+# is a two-case sweep over model.alpha; its finished rows go into TABLES/SCENE.csv (default
+# docs/data/top-of-range of this tree), which a later run skips.
 #   bash benchmarks/top_of_range.sh OUT [SCENE ...]        (default: every scene below)
 #   .venv/bin/python benchmarks/top_of_range_table.py      (the table of docs/benchmarks.md)
 set -u
 out=$1; shift
 export OMP_NUM_THREADS=1
 here=$(cd "$(dirname "$0")/.." && pwd)
-mkdir -p "$out" "$here/docs/data/top-of-range"
+tables=${TABLES:-$here/docs/data/top-of-range}
+mkdir -p "$out" "$tables"
 declare -A box=(                                  # grid.n, cell.center (or -), t_end, extra sets
   [two-beads-45]="[64,48,64] - 100"  [two-beads-90]="[64,48,64] - 100"
   [two-beads-180]="[64,48,64] - 100"
@@ -40,6 +41,6 @@ for s in "${scenes[@]}"; do
   [ "$c" = - ] || sets+=(--set "cell.center=$c")
   for extra in "$@"; do sets+=(--set "$extra"); done
   .venv/bin/phagompi sweep "$out/$s.toml" --refine 1 --out "$out/$s" \
-    --table "$here/docs/data/top-of-range/$s.csv" "${sets[@]}" > "$out/$s.log" 2>&1
+    --table "$tables/$s.csv" "${sets[@]}" > "$out/$s.log" 2>&1
   echo "$s: exit $? $(date +%H:%M:%S)"
 done
