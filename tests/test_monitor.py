@@ -95,6 +95,25 @@ def test_the_monitor_keeps_the_worst_tail_and_warns_once():
     assert mon.worst == (0.5, "rho", -1.0)
 
 
+def test_tail_stop_ends_the_run_at_the_first_crossing_only():
+    rows = iter([{"t": 0.0, "tail_p": 1e-4}, {"t": 1.0, "tail_p": 5e-3},
+                 {"t": 2.0, "tail_p": 8e-3}])
+    out = SimpleNamespace(latest=lambda sim: next(rows))
+    stops, said = [], []
+    sim = fake_sim()
+    sim.final = False
+    sim.stop = lambda final=False: stops.append((sim.t, final))
+    mon = ResolutionMonitor(out, 1e-3, said.append, stop=True)
+    for t in (0.0, 1.0, 2.0):
+        sim.t = t
+        mon(sim)
+    assert stops == [(1.0, True)] and mon.record()["tail_stop"] is True
+    assert "stopping at t = 1 s, before time.t_end (output.tail_stop)" in said[-1]
+    off = ResolutionMonitor(SimpleNamespace(latest=lambda s: {"t": 0.0, "tail_p": 1.0}), 1e-3)
+    off(sim)
+    assert len(stops) == 1 and off.record()["tail_stop"] is False
+
+
 def toy():
     g = Grid(8, 1.0)
     u0 = 0.5 + 0 * g.zeros()

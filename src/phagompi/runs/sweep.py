@@ -11,6 +11,7 @@ definition.  Exit status: 0 every case done, 1 some case failed or went unstable
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -189,12 +190,13 @@ def good_checkpoint(d, before):
     return best
 
 
-def refine_case(sweep, case, d, rc, comm):
+def refine_case(sweep, case, d, rc, comm, last=True):
     """After a case's run: onto the 1.5x finer grid of its box when the resolution monitor
     flagged it (its tail crossed output.tail_threshold) or it stopped unstable, from its newest
     checkpoint before the crossing (else from the start); returns the new exit status, or None
     when nothing was to do.  A stop at the same model time (within SAME_TIME) on the finer grid
-    as on the coarser one is recorded as the model's."""
+    as on the coarser one is recorded as the model's.  The finer run stops at its own first
+    crossing (``output.tail_stop``) unless it is the ``last`` refinement."""
     plan_ = None
     if comm.Get_rank() == 0:
         res = d.resolution()
@@ -203,7 +205,9 @@ def refine_case(sweep, case, d, rc, comm):
             n, dx = scene["grid"]["n"], float(scene["grid"]["dx"])
             fdx, fn = refined(n if isinstance(n, list) else [n] * 3, dx)
             before = res.get("first_above_t")
-            ckpt = good_checkpoint(d, before)
+            # a crossing at the first row (the initial state): the finer grid starts afresh
+            fresh = before is not None and before <= 0.0
+            ckpt = None if fresh else good_checkpoint(d, before)
             why = (f"stopped unstable at t = {res.get('stopped_t', math.nan):g} s"
                    if rc == EXIT_UNSTABLE else
                    f"spectral tail {res.get('first_above_tail', math.nan):.2g} of "
@@ -215,7 +219,8 @@ def refine_case(sweep, case, d, rc, comm):
     if plan_ is None:
         return None
     fdx, fn, ckpt, why, stopped, dx = plan_
-    grid = [f"grid.n={toml_value(fn)}", f"grid.dx={fdx!r}"]
+    grid = [f"grid.n={toml_value(fn)}", f"grid.dx={fdx!r}",
+            f"output.tail_stop={'false' if last else 'true'}"]
     where = f"from {ckpt}" if ckpt else "from t = 0 (no checkpoint before the crossing)"
     print0(f"[sweep] {case.id}: {why} at dx {dx:.6g}: onto dx {fdx:.6g} "
            f"({'x'.join(map(str, fn))}) {where}", comm=comm)
@@ -240,6 +245,10 @@ def run_case(sweep, case, action, comm, group=0, refine=0):
     grid of its box (:func:`refine_case`)."""
     d = case_dir(sweep, case)
     leader = comm.Get_rank() == 0
+    if refine > 0:     # a flagged run stops at its crossing: the finer grid goes on from there
+        stop = ["output.tail_stop=true"]
+        case = dataclasses.replace(case, overrides=case.overrides + stop,
+                                   resumable=case.resumable + stop)
     info = d.info() if leader else {}
     prior = float(info.get("wall_s", 0.0)) if action == "resume" else 0.0
     record = {"index": case.index, "id": case.id, "params": case.params, "group": group,
@@ -262,10 +271,10 @@ def run_case(sweep, case, action, comm, group=0, refine=0):
                     print0(f"[sweep] {case.id}: {exc}; running it from the start", comm=comm)
             if rc is None:
                 rc = run_scene(sweep.base_source, case.overrides, d.path, overwrite=True, comm=comm)
-            for _ in range(refine):
+            for k in range(refine):
                 if WORD_OF_EXIT.get(rc) not in ("done", "unstable"):
                     break
-                step = refine_case(sweep, case, d, rc, comm)
+                step = refine_case(sweep, case, d, rc, comm, last=k == refine - 1)
                 if step is None:
                     break
                 rc = step

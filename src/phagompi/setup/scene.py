@@ -89,6 +89,10 @@ SECTIONS = {
         "snapshot_every": ("num", 0.0, 0.0, 1e7, "ParaView snapshot interval, s (0: off)"),
         "tail_threshold": ("num", TAIL_THRESHOLD, 0.0, 1.0, "resolution monitor: warn when a field's "
                            "energy fraction above 2/3 of the Nyquist wavenumber exceeds this"),
+        "tail_stop": ("bool", False, None, None, "resolution monitor: stop the run (its end-of-run "
+                      "row and checkpoint written) at the first row above tail_threshold; a "
+                      "sweep's --refine sets it, so that a flagged case goes on to the finer grid "
+                      "from there"),
     },
     "numerics": {
         "dtype": ("choice", "float64", tuple(DTYPES), None, "real precision"),

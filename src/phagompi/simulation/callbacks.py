@@ -207,9 +207,9 @@ def add_standard_callbacks(sim, output_every, observables=None, writers=(), rows
         output = ObservablesOutput(observables, writers, [rho_out_of_range], rows_kept)
         sim.add_callback(Schedule.time(output_every, key="time.output_every"), output,
                          name="observables", initial=True, final=True)
-        threshold = (getattr(problem, "scene", None) or {}).get("output", {}).get(
-            "tail_threshold", TAIL_THRESHOLD)
-        monitor = ResolutionMonitor(output, threshold, sim.log)
+        out = (getattr(problem, "scene", None) or {}).get("output", {})
+        monitor = ResolutionMonitor(output, out.get("tail_threshold", TAIL_THRESHOLD), sim.log,
+                                    stop=out.get("tail_stop", False))
         sim.add_callback(Schedule.time(output_every, key="time.output_every"), monitor,
                          name="resolution monitor", initial=True, final=True)
         sim.diagnosis = monitor.diagnose

@@ -37,11 +37,15 @@ class ResolutionMonitor:
     row's tails, one warning line when a tail first exceeds ``threshold``.
 
     ``output``: the :class:`~phagompi.simulation.callbacks.ObservablesOutput` whose rows it
-    reads (the row of the current step).  ``log``: where the warning goes (the run's log)."""
+    reads (the row of the current step).  ``log``: where the warning goes (the run's log).
+    ``stop`` (``output.tail_stop``): the first row above the threshold also ends the run, as
+    t_end would (its row and end-of-run checkpoint written)."""
 
-    def __init__(self, output, threshold, log=None):
+    def __init__(self, output, threshold, log=None, stop=False):
         self.output = output
         self.threshold = float(threshold)
+        self.stop = bool(stop)
+        self.stopped = False                 # True once it ended the run
         self.log = log or (lambda *a: None)
         self.worst = (0.0, None, None)       # (tail, field, t) over the rows of this run
         self.last = None                     # (t, {field: tail}) of the last good row
@@ -63,7 +67,8 @@ class ResolutionMonitor:
         """The verdict as a dict (resolution.json): threshold, worst tail, first crossing."""
         tail, field, t = self.worst
         out = {"threshold": self.threshold, "worst_tail": tail, "worst_field": field,
-               "worst_t": t, "above": bool(field is not None and not tail <= self.threshold)}
+               "worst_t": t, "above": bool(field is not None and not tail <= self.threshold),
+               "tail_stop": self.stopped}
         if self.first_above is not None:
             out["first_above_t"], out["first_above_field"], out["first_above_tail"] = \
                 self.first_above
@@ -93,6 +98,11 @@ class ResolutionMonitor:
                      f"space error of A may exceed 1e-3 (calibrated); a 1.5x finer grid of the "
                      f"same box: {grid_advice(g.shape, g.dx[0])} (phagompi resume DIR with the "
                      "same two settings continues this run on it)")
+            if self.stop and not sim.final:
+                self.stopped = True
+                self.log(f"stopping at t = {sim.t:g} s, before time.t_end (output.tail_stop): "
+                         "its end-of-run checkpoint is where a finer grid goes on")
+                sim.stop(final=True)
 
     def summary(self, sim=None):
         """One line for the run's summary: the worst tail, the space-error estimate of A it
