@@ -161,7 +161,7 @@ def test_a_failed_and_an_unstable_case_do_not_stop_the_others(tmp_path, capsys):
     assert "multiple of time.dt" in rows[0]["message"]
     assert "unstable at t" in rows[1]["message"] and rows[1]["A_inf"] == ""
     assert float(rows[2]["t_end"]) == 1.5 and 0 < float(rows[2]["A_final"]) < 1
-    assert rows[2]["dir"] == "cases/c002-time.dt=0.05"
+    assert rows[2]["dir"] == "cases/c002-time.dt=0.05" and rows[2]["symmetry"] == "none"
     assert (out / rows[2]["dir"] / "run.status").read_text() == "done\n"
     # again: nothing runs, still a failure; with --retry-failed the two run again (and fail)
     capsys.readouterr()

@@ -21,7 +21,8 @@ from phagompi.io.rundir import RunDirectory
 STATUSES = ("done", "failed", "unstable", "interrupted", "running", "pending")
 #: The columns of summary.csv after the case id and the varied keys.
 SUMMARY_TAIL = ["status", "t_end", "A_final", "A_inf", "A_inf_err", "A_inf_flag", "t_half",
-                "P_max", "t_P_max", "dx", "n", "worst_tail", "wall_s", "dir", "message"]
+                "P_max", "t_P_max", "dx", "n", "symmetry", "worst_tail", "wall_s", "dir",
+                "message"]
 #: The statuses of a finished case: what a committed table keeps and a later sweep skips.
 FINISHED = ("done", "unstable")
 

@@ -100,11 +100,12 @@ def summary_row(sweep, case):
     info = d.info()
     row = {"case": case.id, **{k: _cell(v) for k, v in case.params.items()}}
     row.update({k: "" for k in ("t_end", "A_final", "A_inf", "A_inf_err", "A_inf_flag",
-                                "t_half", "P_max", "t_P_max", "dx", "n", "worst_tail",
-                                "wall_s")})
+                                "t_half", "P_max", "t_P_max", "dx", "n", "symmetry",
+                                "worst_tail", "wall_s")})
     try:
         grid = d.read_scene()["grid"]
         row["dx"], row["n"] = f"{float(grid['dx']):.6g}", toml_value(grid["n"])
+        row["symmetry"] = str(grid.get("symmetry", "none"))
     except (ValueError, OSError, KeyError):
         pass
     res = d.resolution()
