@@ -53,7 +53,8 @@ SECTIONS = {
         "progress_every": ("num", 5.0, 1e-6, 1e7, "progress line interval, s of simulated time"),
         "settle_err": ("num", 0.0, 0.0, 1.0, "stop once the extrapolated A(t -> inf) has an "
                        "error bar within this (0: off; run to t_end)"),
-        "settle_after": ("num", 50.0, 0.0, 1e7, "the settled stop is tried from this time on, s"),
+        "settle_after": ("num", 400.0, 0.0, 1e7, "the settled stop is tried from this time on, s "
+                         "(the paper's run time: an earlier fit can miss a later stage)"),
         "settle_every": ("num", 10.0, 1e-6, 1e7, "the settled stop is tried every this, s"),
     },
     "model": {
