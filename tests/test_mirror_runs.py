@@ -167,3 +167,51 @@ def test_auto_takes_the_planes_the_scene_has():
     two = load_scene("two-beads-90", ["grid.symmetry=auto"])
     assert "particles.1 is centred at x = 69.2 um" in resolve_auto(two)
     assert two["grid"]["symmetry"] == "y"
+
+
+def test_a_particle_presented_mid_run_sits_where_the_full_box_puts_it(tmp_path):
+    """The substrate scene's bead, presented at t = 0.5 s: on the quarter box and on the full box
+    at the cell's centre over x and y, and the two runs the same, row by row."""
+    sets = ["grid.n=[32,32,40]", "grid.dx=0.8", "cell.radius=6", "numerics.reference=none",
+            "particles.0.radius=2.5", "particles.0.appear_time=0.5", "time.t_end=1.0",
+            "time.output_every=0.25", "output.checkpoint_every=0", "model.static_relax_time=0.5"]
+    out = {}
+    for sym in ("none", "xy"):
+        out[sym] = tmp_path / sym
+        assert phagompi.run(load_scene("substrate", sets + [f"grid.symmetry={sym}"]),
+                            out=str(out[sym])).ok
+        log = (out[sym] / "run.log").read_text()
+        assert "particle 0 presented at [np.float64(12.8), np.float64(12.8)," in log, sym
+    full, quarter = rows(out["none"]), rows(out["xy"])
+    assert float(full[-1]["overlap"]) > 1.0                     # the bead is in contact
+    compared = 0
+    for a, b in zip(full, quarter):
+        for key in COMPARED:
+            assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-10, abs=1e-14), (a["t"], key)
+            compared += 1
+        assert float(a["asym_p"]) < 1e-12                      # the full box stays symmetric
+    assert compared == len(full) * len(COMPARED) and len(full) == 5
+
+
+def test_the_centre_of_mass_of_a_symmetric_field_is_its_centre_whatever_its_tails():
+    """A field symmetric about the box centre whose tail reaches the box faces: its centre of
+    mass is the centre to round-off (the raw mean of x would be pulled by the face x = 0, whose
+    mirror image is itself)."""
+    import numpy as np
+
+    from phagompi.core.grid import Grid
+    from phagompi.setup.build import centre_of_mass
+
+    g = Grid((24, 24, 20), 1.0)
+    x, y, z = g.coordinates()
+    c = np.array([12.0, 12.0, 10.0])
+    dx, dy, dz = g.offsets(c)
+    rho = np.exp(-(dx ** 2 + dy ** 2 + dz ** 2) / 40.0)          # 2.7e-2 of its peak at x = 0
+    got = centre_of_mass(g, rho, c)
+    assert np.abs(got - c).max() < 1e-12
+    raw = np.array([g.integral(rho * v) / g.integral(rho) for v in (x, y, z)])
+    assert np.abs(raw - c).max() > 1e-3                          # what the raw mean gives
+    q = Grid((24, 24, 20), 1.0, symmetry="xy")                  # the quarter box: the planes
+    qx, qy, qz = q.offsets(c)
+    rq = np.exp(-(qx ** 2 + qy ** 2 + qz ** 2) / 40.0)
+    assert np.abs(centre_of_mass(q, rq, c) - c).max() < 1e-12

@@ -111,13 +111,31 @@ def build(scene, comm=None, grid=None, initial_rho=None, V0=None, static=None, l
     return Problem(scene, grid, ops, model, state, center, pending, static)
 
 
-def measure_extent(grid, rho, e, radius):
-    """(centre of mass, distance along unit ``e`` to the farthest rho >= 1/2 point within
-    ``radius`` of the axis) of the cell: where a particle presented along ``e`` touches it."""
-    xp = grid.xp
-    x, y, z = grid.coordinates()
+def centre_of_mass(grid, rho, ref):
+    """The centre of mass of ``rho`` (the cell) about ``ref``, a point near it (its initial
+    centre): ``ref`` plus the rho-weighted mean of the minimum-image offsets from ``ref``, a
+    point exactly half a box away counting 0 (as far one way as the other), so that a field
+    symmetric about ``ref`` has its centre there to round-off, however far its tails reach.
+    Along a mirrored axis (``grid.symmetry``) the field is even about the plane through
+    ``ref`` (a cell always lies on one): its centre is ``ref``'s coordinate there."""
     mass = grid.integral(rho)
-    com = numpy.array([grid.integral(rho * c) / mass for c in (x, y, z)])
+    out = []
+    for axis, d in enumerate(grid.offsets(ref)):
+        if axis in grid.basis.mirrored:
+            out.append(float(ref[axis]))
+            continue
+        half = 0.5 * grid.lengths[axis]
+        d = grid.xp.where(abs(abs(d) - half) <= 1e-9 * half, 0.0, d)
+        out.append(float(ref[axis]) + grid.integral(rho * d) / mass)
+    return numpy.array(out)
+
+
+def measure_extent(grid, rho, e, radius, ref):
+    """(centre of mass about ``ref`` (:func:`centre_of_mass`), distance along unit ``e`` to the
+    farthest rho >= 1/2 point within ``radius`` of the axis) of the cell: where a particle
+    presented along ``e`` touches it."""
+    xp = grid.xp
+    com = centre_of_mass(grid, rho, ref)
     dx, dy, dz = grid.offsets(com)
     s = dx * e[0] + dy * e[1] + dz * e[2]
     off2 = dx * dx + dy * dy + dz * dz - s * s

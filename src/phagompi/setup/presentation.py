@@ -9,7 +9,7 @@ taken from a checkpoint, ``problem.static``), and switched on in the model.
 from __future__ import annotations
 
 from phagompi.physics.geometry import direction
-from phagompi.setup.build import make_particle_body, measure_extent
+from phagompi.setup.build import cell_center_of, make_particle_body, measure_extent
 
 APPEAR_TOL = 1e-12   # s: a particle whose appear_time is this close above t is due
 
@@ -23,7 +23,8 @@ def present_particles(problem, t, log=None):
         p = pr.scene["particles"][i]
         e = direction(p["theta"], p["phi"])
         rho = grid.backward(pr.state[0])
-        com, reach = measure_extent(grid, rho, e, radius=p["radius"])
+        com, reach = measure_extent(grid, rho, e, radius=p["radius"],
+                                    ref=cell_center_of(pr.scene, grid))
         body = make_particle_body(pr.scene, grid, pr.ops, i, com, lambda _e, r=reach: r, pr.static)
         pr.model.add_body(body)
         pr.pending.remove(i)
