@@ -52,7 +52,7 @@ CASES = [
     (["inspect", "adir"], "adir: is a directory, not a file"),
     (["inspect", "missing.h5"], "missing.h5: does not exist"),
     (["inspect", "locked.h5"], None),        # written below: unreadable
-    (["plot", "afile"], "afile: is a file, not a directory"),
+    (["plot", "afile"], "afile: is a file, neither a directory nor a sweep table (.csv)"),
     (["plot", "adir", "--out", "afile"], "--out afile: is a file, not a directory"),
     (["plot", "adir", "--reference", "missing"], "--reference missing: does not exist"),
     (["sweep", "adir"], "sweep file 'adir' is a directory, not a file"),

@@ -27,7 +27,6 @@ from phagompi.physics.parameters import TABLE_1
 from phagompi.physics.static_fields import STATIC_INITS
 
 
-
 class SceneError(InputError):
     """A scene field is missing, unknown, or out of range (one line, names the field)."""
 
@@ -53,8 +52,7 @@ SECTIONS = {
         "progress_every": ("num", 5.0, 1e-6, 1e7, "progress line interval, s of simulated time"),
         "settle_err": ("num", 0.0, 0.0, 1.0, "stop once the extrapolated A(t -> inf) has an "
                        "error bar within this (0: off; run to t_end)"),
-        "settle_after": ("num", 400.0, 0.0, 1e7, "the settled stop is tried from this time on, s "
-                         "(the paper's run time: an earlier fit can miss a later stage)"),
+        "settle_after": ("num", 400.0, 0.0, 1e7, "the settled stop is tried from this time on, s"),
         "settle_every": ("num", 10.0, 1e-6, 1e7, "the settled stop is tried every this, s"),
     },
     "model": {
@@ -90,10 +88,8 @@ SECTIONS = {
         "snapshot_every": ("num", 0.0, 0.0, 1e7, "ParaView snapshot interval, s (0: off)"),
         "tail_threshold": ("num", TAIL_THRESHOLD, 0.0, 1.0, "resolution monitor: warn when a field's "
                            "energy fraction above 2/3 of the Nyquist wavenumber exceeds this"),
-        "tail_stop": ("bool", False, None, None, "resolution monitor: stop the run (its end-of-run "
-                      "row and checkpoint written) at the first row above tail_threshold; a "
-                      "sweep's --refine sets it, so that a flagged case goes on to the finer grid "
-                      "from there"),
+        "tail_stop": ("bool", False, None, None, "stop the run at the first row above "
+                      "tail_threshold (sweep --refine sets it: a finer grid goes on from there)"),
     },
     "numerics": {
         "dtype": ("choice", "float64", tuple(DTYPES), None, "real precision"),
@@ -134,7 +130,6 @@ PARTICLE = {
 
 TOP_LEVEL = set(SECTIONS) | {"particles", "name", "description"}
 
-# what a resume may change: the end time and how the run reports
 #: Keys that were once in the schema and never did anything: accepted and dropped, so that the
 #: scene files and checkpoints that hold them still load.
 RETIRED = frozenset({("output", "observables")})
