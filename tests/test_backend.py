@@ -21,7 +21,7 @@ from phagompi.physics.observables import Observables
 from phagompi.setup.scene import load_scene
 from phagompi.core.timesteppers import ETDRK2, PaperScheme, make_integrator
 
-SPHERE = ["grid.n=32", "grid.dx=1.6", "cell.radius=8", "particles.0.radius=5",
+SPHERE = ["grid.symmetry=none", "grid.n=32", "grid.dx=1.6", "cell.radius=8", "particles.0.radius=5",
           "numerics.reference=none", "model.static_relax_time=0.2"]
 
 

@@ -164,6 +164,9 @@ def test_auto_takes_the_planes_the_scene_has():
         scene = load_scene("demo", SMALL + ["grid.symmetry=auto"] + sets)
         assert why in resolve_auto(scene)
         assert scene["grid"]["symmetry"] == want
+    strong = load_scene("demo", SMALL + ["grid.symmetry=auto", "model.alpha=7"])
+    assert "from alpha 7 on the state breaks" in resolve_auto(strong)
+    assert strong["grid"]["symmetry"] == "none"
     two = load_scene("two-beads-90", ["grid.symmetry=auto"])
     assert "particles.1 is centred at x = 69.2 um" in resolve_auto(two)
     assert two["grid"]["symmetry"] == "y"

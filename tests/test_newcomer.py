@@ -157,3 +157,18 @@ def test_setup_sh_asks_for_the_python_pyproject_requires():
     sh = (ROOT / "tools" / "setup.sh").read_text()
     assert f"sys.version_info < ({major}, {minor})" in sh
     assert f"older than {major}.{minor} " in sh and f"({major}.{minor} or newer)" in sh
+
+
+def test_the_scenes_page_has_every_key_of_the_schema_with_its_default():
+    """docs/scenes.md, "Every key": one row per key of every section and of a particle, its
+    default the schema's."""
+    from phagompi.setup.scene import PARTICLE
+
+    rows = dict(re.findall(r"^\| `([\w.N]+)` \| ([^|]*) \|", (ROOT / "docs/scenes.md").read_text(),
+                           re.M))
+    keys = [(f"{s}.{k}", spec[1]) for s, section in SECTIONS.items() for k, spec in section.items()]
+    keys += [(f"particles.N.{k}", spec[1]) for k, spec in PARTICLE.items()]
+    missing = [k for k, _ in keys if k not in rows]
+    assert not missing, f"docs/scenes.md has no row for {missing}"
+    wrong = [(k, rows[k].strip(), str(d)) for k, d in keys if rows[k].strip() != str(d)]
+    assert not wrong, f"docs/scenes.md: defaults differ from the schema's: {wrong}"

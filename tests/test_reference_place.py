@@ -20,7 +20,7 @@ pytestmark = pytest.mark.mpi
 
 # r_c 6 cell, r_p 2.5 bead touching it from above, on a 32^3 grid at dx 0.8: the bead's centre
 # (z = 12.4 + 8.5 = 20.9) is 0.125 grid spacings off the grid, the box centre is on it
-SET = ["grid.n=32", "grid.dx=0.8", "cell.radius=6", "particles.0.radius=2.5",
+SET = ["grid.symmetry=none", "grid.n=32", "grid.dx=0.8", "cell.radius=6", "particles.0.radius=2.5",
        "cell.center=[12.8,12.8,12.4]", "numerics.reference=none"]
 PIXEL = ["numerics.static_init=pixel"]
 
@@ -29,7 +29,8 @@ PIXEL = ["numerics.static_init=pixel"]
 ON_SURFACE = {
     "demo": ("demo", ["model.static_relax_time=0"], 3.0),
     "sphere r_p 5": ("sphere", ["particles.0.radius=5", "cell.center=[19.2,19.2,18.4]",
-                                "grid.n=[48,48,64]", "grid.dx=0.8", "model.static_relax_time=0"],
+                                "grid.n=[48,48,64]", "grid.dx=0.8", "model.static_relax_time=0",
+                                "grid.symmetry=none"],
                      5.0),
 }
 

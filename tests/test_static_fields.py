@@ -53,7 +53,7 @@ def test_pixel_gives_todays_fields_to_round_off():
     """Sums of Phi, Phi^2, Psi^2 measured on main c19cfb1 (before static_init existed), one rank:
     the same to round-off (the last bits follow the machine's FFTW codelets and numpy's sums:
     4e-15 apart on two machines), the smooth default 0.1 and more away."""
-    sets = ["grid.n=32", "grid.dx=0.8", "cell.radius=6", "particles.0.radius=2.5",
+    sets = ["grid.symmetry=none", "grid.n=32", "grid.dx=0.8", "cell.radius=6", "particles.0.radius=2.5",
             "cell.center=[12.8,12.8,12.4]", "numerics.reference=none",
             "model.static_relax_time=0.5", "particles.0.D_psi=0.2"]
     body = build(load_scene("sphere", sets + ["numerics.static_init=pixel"])).model.bodies[0]
@@ -64,7 +64,8 @@ def test_pixel_gives_todays_fields_to_round_off():
         assert grid.sum(body.Phi * body.Phi) == pytest.approx(70.86460054252417, rel=1e-13)
         assert grid.sum(body.Psi * body.Psi) == pytest.approx(91.24633671687604, rel=1e-13)
     assert abs(grid.sum(smooth.Phi) - 127.0) > 0.1      # the default is another field
-    sub = ["grid.n=[32,32,40]", "grid.dx=0.8", "cell.radius=6", "model.static_relax_time=0.5",
+    sub = ["grid.symmetry=none", "grid.n=[32,32,40]", "grid.dx=0.8", "cell.radius=6",
+           "model.static_relax_time=0.5",
            "numerics.reference=none"]
     slab = build(load_scene("substrate", sub + ["numerics.static_init=pixel"])).model.bodies[0]
     if grid.size == 1:

@@ -13,6 +13,7 @@ from phagompi.core.operators import Operators
 from phagompi.setup.preflight import cell_center as _cell_center, check_inside, half_extents
 from phagompi.setup.scene import SceneError
 from phagompi.setup.static_cache import static_field
+from phagompi.setup.symmetry import resolve_auto
 from phagompi.physics.static_fields import interface_width, tanh_sphere
 
 
@@ -29,6 +30,8 @@ class Problem:
 
 
 def make_grid(scene, comm=None):
+    if scene["grid"]["symmetry"] == "auto":             # the planes the scene has, in place
+        resolve_auto(scene)
     g, n = scene["grid"], scene["numerics"]
     return Grid(g["n"], g["dx"], comm=comm, dtype=n["dtype"], decomposition=n["decomposition"],
                 dealias=n["dealias"], backend=n["backend"], threads=n["threads"],

@@ -78,12 +78,22 @@ def symmetric_axes(scene):
     return tuple(a for a in (0, 1) if refusal(scene, (a,)) is None)
 
 
+#: from this actin strength on, ``auto`` takes the full box: full-box runs at alpha 7 (r_p 3)
+#: and alpha 8 (r_p 5) break the mirror symmetry (an actin cap off the axis; docs/core.md)
+BREAKS_FROM_ALPHA = 7.0
+
+
 def resolve_auto(scene):
     """``grid.symmetry = "auto"`` made the mirror planes the scene has (both, one, or none;
-    none where the numerics take no mirror box), in place; returns why, in one phrase."""
+    none where the numerics take no mirror box, or from alpha BREAKS_FROM_ALPHA on, where the
+    state breaks the symmetry), in place; returns why, in one phrase."""
     nu = scene["numerics"]
     if nu["dealias"] == "3/2" or nu["backend"] != "numpy":
         axes, why = (), "3/2 padding and CuPy take no mirror box"
+    elif scene["model"]["alpha"] >= BREAKS_FROM_ALPHA:
+        axes, why = (), (f"the full box: from alpha {BREAKS_FROM_ALPHA:g} on the state breaks the "
+                         "mirror symmetry (full-box runs at alpha 7, r_p 3 and alpha 8, r_p 5: "
+                         "an actin cap off the axis)")
     else:
         axes = symmetric_axes(scene)
         broken = [refusal(scene, (a,)) for a in (0, 1) if a not in axes]
