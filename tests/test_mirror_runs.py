@@ -218,3 +218,24 @@ def test_the_centre_of_mass_of_a_symmetric_field_is_its_centre_whatever_its_tail
     qx, qy, qz = q.offsets(c)
     rq = np.exp(-(qx ** 2 + qy ** 2 + qz ** 2) / 40.0)
     assert np.abs(centre_of_mass(q, rq, c) - c).max() < 1e-12
+
+
+def test_a_two_bead_half_box_is_the_full_box_bead_by_bead(tmp_path):
+    """two-beads-90 is its own mirror image about y = 0, L/2 only: on the half box (symmetry y)
+    every column, the per-bead A_i and P_i among them, is the full box's, row by row (P_i
+    shares the actin of points where the beads' Psi tie to round-off)."""
+    sets = ["grid.n=[32,24,32]", "grid.dx=1.6", "numerics.reference=none", "time.t_end=2.0",
+            "time.output_every=0.5", "output.checkpoint_every=0"]
+    out = {}
+    for sym in ("none", "y"):
+        out[sym] = tmp_path / sym
+        assert phagompi.run(load_scene("two-beads-90", sets + [f"grid.symmetry={sym}"]),
+                            out=str(out[sym])).ok
+    full, half = rows(out["none"]), rows(out["y"])
+    keys = [*COMPARED, "overlap_1", "P_1", "P_2"]
+    keys = [k for k in keys if k in full[0]]
+    assert {"P_1", "P_2"} <= set(keys) and len(full) == len(half) == 5
+    for a, b in zip(full, half):
+        for key in keys:
+            assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-10, abs=1e-14), (a["t"], key)
+    assert float(full[-1]["P_1"]) > 0

@@ -5,8 +5,9 @@
 * ``A``: the mean of the A_i over the particles presented so far.  For two equal beads this is
   the paper's per-bead ``A_two / 2`` of Fig. 4.
 * ``P(t) = Int |p| / Int rho``: actin per cell volume.  ``P_i`` assigns each point's actin to
-  the body whose nucleation field Psi is largest there (the substrate counts as a body), so the
-  P_i of all bodies add up to P; for one particle P_1 = P.
+  the body whose nucleation field Psi is largest there (the substrate counts as a body), a
+  point where several are equal to within :data:`TIE` (round-off) shared equally, so the P_i of
+  all bodies add up to P; for one particle P_1 = P.
 * ``tail_rho``, ``tail_p``: the resolution monitor, each evolved field's spectral tail (the
   fraction of its fluctuation energy above 2/3 of the Nyquist wavenumber,
   :func:`~phagompi.core.resolution.spectral_tails`; p's three components together).
@@ -21,6 +22,10 @@ import math
 
 from phagompi.core.basis import VECTOR
 from phagompi.core.resolution import spectral_tails
+
+#: bodies whose Psi (at most 1) lie within this of the largest at a point share its actin
+#: equally (P_i): the relaxed Psi carry round-off of about 1e-15, so a closer call is noise
+TIE = 1e-12
 
 
 class Observables:
@@ -46,18 +51,20 @@ class Observables:
         self._regions_for = None
 
     def _regions(self, active):
+        """{id(body): the share (0..1) of each point's actin that goes to it}: 1 where the
+        body's Psi is the largest, shared equally among the bodies within TIE of it (a point
+        on the plane between two equal beads, or far from every body, where all Psi are
+        round-off): which is larger there is round-off, which differs between the full box
+        and a mirror box."""
         key = tuple(id(b) for b in active)
         if self._regions_for != key:
             xp = self.grid.xp
-            self._masks = {}
-            for b in active:
-                m = None
-                for o in active:
-                    if o is b:
-                        continue
-                    cond = (b.Psi > o.Psi) if active.index(o) > active.index(b) else (b.Psi >= o.Psi)
-                    m = cond if m is None else (m & cond)
-                self._masks[id(b)] = m
+            top = active[0].Psi
+            for b in active[1:]:
+                top = xp.maximum(top, b.Psi)
+            near = {id(b): b.Psi >= top - TIE for b in active}
+            count = sum(m.astype(self.grid.real_dtype) for m in near.values())
+            self._masks = {k: m / count for k, m in near.items()}
             self._regions_for = key
         return self._masks
 
@@ -89,8 +96,8 @@ class Observables:
                 a_values.append(a_i)
                 if pabs is None:
                     p_i = 0.0
-                elif id(b) in masks and masks[id(b)] is not None:
-                    p_i = g.integral(xp.where(masks[id(b)], pabs, 0.0)) / volume
+                elif id(b) in masks:
+                    p_i = g.integral(masks[id(b)] * pabs) / volume
                 else:
                     p_i = row["P"]
             if self.n_particles > 1:
