@@ -108,6 +108,7 @@ def test_tail_stop_ends_the_run_at_the_first_crossing_only():
         sim.t = t
         mon(sim)
     assert stops == [(1.0, True)] and mon.record()["tail_stop"] is True
+    assert mon.record()["below_t"] == 0.0                # the last row within, before it
     assert "stopping at t = 1 s, before time.t_end (output.tail_stop)" in said[-1]
     off = ResolutionMonitor(SimpleNamespace(latest=lambda s: {"t": 0.0, "tail_p": 1.0}), 1e-3)
     off(sim)

@@ -379,21 +379,25 @@ def test_refine_moves_a_flagged_case_onto_the_finer_grid_of_its_box(tmp_path, ca
     assert "stopping at t = 0 s, before time.t_end (output.tail_stop)" in printed
 
 
-def test_a_case_flagged_mid_run_stops_there_and_goes_on_from_that_checkpoint(tmp_path, capsys):
-    """--refine: the coarse run stops at its first row above the threshold (p's tail at dx 2 is
-    0.25 from t = 0.1 s on, 0 at t = 0), and the finer grid continues from that checkpoint to
-    t_end, its summary the finer grid's; no coarse step after the crossing is taken."""
+def test_a_case_flagged_mid_run_stops_there_and_goes_on_from_its_last_good_checkpoint(tmp_path,
+                                                                                     capsys):
+    """--refine: the coarse run stops at its first row above the threshold (rho's tail at dx 2,
+    no actin: 4.39e-4 at 0.5 s, 4.54e-4 at 0.6 s, against 4.5e-4), and the finer grid goes on
+    from the newest checkpoint no later than the last row within it (0.5 s) to t_end; no coarse
+    step after the crossing is taken."""
     path = write_sweep(tmp_path, {"time.dt": "[0.05]"},
-                       **{"output.tail_threshold": 0.1, "grid.n": 16, "grid.dx": 2.0,
-                          "time.output_every": 0.1, "output.checkpoint_every": 0.1})
+                       **{"output.tail_threshold": 4.5e-4, "grid.n": 16, "grid.dx": 2.0,
+                          "model.beta": 0.0, "particles.0.beta": 0.0,
+                          "time.output_every": 0.1, "output.checkpoint_every": 0.25})
     out = tmp_path / "o"
     assert main(["sweep", str(path), "--out", str(out), "--refine", "1"]) == 0
     printed = capsys.readouterr().out
-    assert "stopping at t = 0.1 s, before time.t_end (output.tail_stop)" in printed
-    assert "done: t = 0.1 s" in printed                   # the coarse run's end
+    assert "stopping at t = 0.6 s, before time.t_end (output.tail_stop)" in printed
+    assert "done: t = 0.6 s" in printed                   # the coarse run's end
     row = summary(out)[0]
     assert row["status"] == "done" and row["n"] == "[24, 24, 24]" and float(row["t_end"]) == 1.0
     log = (out / row["dir"] / "run.log").read_text()
-    assert "refined onto dx 1.33333 from" in log and "ckpt_0000000002.h5" in log
+    assert "refined onto dx 1.33333 from" in log and "ckpt_0000000010.h5" in log   # t = 0.5 s
     assert "stopping at" not in log.split("regridded:")[1]   # the last grid ran to t_end
     assert times(out / row["dir"]) == pytest.approx([0.1 * k for k in range(11)])
+    assert float(row["worst_tail"]) <= 4.5e-4             # every row kept within the threshold

@@ -194,7 +194,7 @@ def good_checkpoint(d, before):
 def refine_case(sweep, case, d, rc, comm, last=True):
     """After a case's run: onto the 1.5x finer grid of its box when the resolution monitor
     flagged it (its tail crossed output.tail_threshold) or it stopped unstable, from its newest
-    checkpoint before the crossing (else from the start); returns the new exit status, or None
+    checkpoint no later than its last row within the threshold (else from the start); returns the new exit status, or None
     when nothing was to do.  A stop at the same model time (within SAME_TIME) on the finer grid
     as on the coarser one is recorded as the model's.  The finer run stops at its own first
     crossing (``output.tail_stop``) unless it is the ``last`` refinement."""
@@ -205,15 +205,19 @@ def refine_case(sweep, case, d, rc, comm, last=True):
             scene = d.read_scene()
             n, dx = scene["grid"]["n"], float(scene["grid"]["dx"])
             fdx, fn = refined(n if isinstance(n, list) else [n] * 3, dx)
-            before = res.get("first_above_t")
-            # a crossing at the first row (the initial state): the finer grid starts afresh
-            fresh = before is not None and before <= 0.0
-            ckpt = None if fresh else good_checkpoint(d, before)
+            crossed = res.get("first_above_t")
+            if crossed is None:         # stopped unstable, no crossing: the newest checkpoint
+                ckpt = good_checkpoint(d, None)
+            else:
+                # from a checkpoint no later than the last row within the threshold (every row
+                # up to it resolved); when that is t = 0 or none, the finer grid starts afresh
+                below = res.get("below_t")
+                ckpt = None if below is None or below <= 0.0 else good_checkpoint(d, below)
             why = (f"stopped unstable at t = {res.get('stopped_t', math.nan):g} s"
                    if rc == EXIT_UNSTABLE else
                    f"spectral tail {res.get('first_above_tail', math.nan):.2g} of "
                    f"{res.get('first_above_field')} above {res.get('threshold')} at t = "
-                   f"{before:g} s")
+                   f"{crossed:g} s")
             plan_ = (fdx, fn, None if ckpt is None else str(ckpt), why, res.get("stopped_t"),
                      dx)
     plan_ = comm.bcast(plan_, root=0)

@@ -50,18 +50,22 @@ class ResolutionMonitor:
         self.worst = (0.0, None, None)       # (tail, field, t) over the rows of this run
         self.last = None                     # (t, {field: tail}) of the last good row
         self.first_above = None              # (t, field, tail) of the first row above
+        self.below_t = None                  # t of the last row within the threshold before it
         self.warned = False
 
     def seed(self, rows):
         """Count the worst tail of a resumed run's earlier rows (``{t, tail_<field>}``; the
         finite ones: a row written before the monitor has nan)."""
         for row in rows:
-            for field, tail in self.tails(row).items():
+            tails = self.tails(row)
+            for field, tail in tails.items():
                 if math.isfinite(tail) and tail > self.worst[0]:
                     self.worst = (tail, field, row["t"])
                 if math.isfinite(tail) and tail > self.threshold and self.first_above is None:
                     self.first_above = (row["t"], field, tail)
                     self.warned = True
+            if self.first_above is None and all(t <= self.threshold for t in tails.values()):
+                self.below_t = row["t"]
 
     def record(self):
         """The verdict as a dict (resolution.json): threshold, worst tail, first crossing."""
@@ -72,6 +76,7 @@ class ResolutionMonitor:
         if self.first_above is not None:
             out["first_above_t"], out["first_above_field"], out["first_above_tail"] = \
                 self.first_above
+            out["below_t"] = self.below_t
         return out
 
     @staticmethod
@@ -89,6 +94,8 @@ class ResolutionMonitor:
         self.last = (sim.t, tails)
         if not tail <= self.worst[0]:
             self.worst = (tail, field, sim.t)
+        if not self.warned and tail <= self.threshold:
+            self.below_t = sim.t
         if not self.warned and not tail <= self.threshold:
             self.warned = True
             self.first_above = (sim.t, field, tail)
