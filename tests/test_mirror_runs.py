@@ -239,3 +239,26 @@ def test_a_two_bead_half_box_is_the_full_box_bead_by_bead(tmp_path):
         for key in keys:
             assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-10, abs=1e-14), (a["t"], key)
     assert float(full[-1]["P_1"]) > 0
+
+
+CHECKED = ("sphere", "small-sphere", "large-sphere", "prolate-tip", "prolate-side",
+           "oblate-bottom", "oblate-rim", "spherocylinder", "substrate")
+
+
+def test_the_scenes_checked_on_the_full_box_default_to_the_quarter_box_below_alpha_7():
+    """The built-in scenes of docs/core.md's full-box check set auto: the quarter box at their
+    own alpha, the full box from alpha 7 on; the others (the demo, the two-bead scenes) none."""
+    from phagompi.setup.scene import builtin_names
+    from phagompi.setup.symmetry import resolve_auto
+
+    for name in builtin_names():
+        scene = load_scene(name)
+        if name not in CHECKED:
+            assert scene["grid"]["symmetry"] == "none", name
+            continue
+        assert scene["grid"]["symmetry"] == "auto", name
+        resolve_auto(scene)
+        assert scene["grid"]["symmetry"] == "xy", name
+        strong = load_scene(name, ["model.alpha=7"])
+        resolve_auto(strong)
+        assert strong["grid"]["symmetry"] == "none", name
