@@ -7,6 +7,7 @@ and asym_p over the run (and when), and the first time either passed 1e-6.
 
 import csv
 import sys
+import tomllib
 from pathlib import Path
 
 BROKEN = 1e-6
@@ -18,11 +19,8 @@ def main(out):
     for d in sorted(p for p in Path(out).iterdir() if (p / "observables.csv").is_file()):
         with open(d / "observables.csv", newline="") as f:
             rows = list(csv.DictReader(f))
-        scene = (d / "scene.toml").read_text()
-        grid = next((ln.split("=", 1)[1].strip() for ln in scene.splitlines()
-                     if ln.startswith("n = ")), "?")
-        alpha = next((ln.split("=", 1)[1].strip() for ln in scene.splitlines()
-                      if ln.startswith("alpha = ")), "?")
+        scene = tomllib.loads((d / "scene.toml").read_text())
+        grid, alpha = scene["grid"]["n"], scene["model"]["alpha"]
         cells = []
         for key in ("asym_rho", "asym_p"):
             values = [(float(r[key]), float(r["t"])) for r in rows if r.get(key) not in ("", None)]

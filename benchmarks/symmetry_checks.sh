@@ -9,21 +9,12 @@ set -u
 out=$1; shift
 export OMP_NUM_THREADS=1
 mkdir -p "$out"
-declare -A box=(                                  # grid.n, cell.center (or -), t_end, extra sets
-  [demo]="- - 30"
-  [sphere]="[56,56,72] [22.4,22.4,18.4] 400"
-  [small-sphere]="[56,56,64] [22.4,22.4,17.6] 400"
-  [large-sphere]="[48,48,80] [19.2,19.2,17.6] 400"
-  [prolate-tip]="[48,48,76] [19.2,19.2,18.4] 60"  [prolate-side]="[48,48,76] [19.2,19.2,18.4] 60"
-  [oblate-bottom]="[48,48,76] [19.2,19.2,18.4] 60"  [oblate-rim]="[48,48,76] [19.2,19.2,18.4] 60"
-  [spherocylinder]="[48,48,72] [19.2,19.2,17.6] 15"
-  [substrate]="[60,60,56] - 45 particles.0.appear_time=30"
-)
+source "$(dirname "$0")/figure_boxes.sh"
 scenes=("$@")
 [ ${#scenes[@]} -gt 0 ] || scenes=(demo spherocylinder prolate-tip prolate-side oblate-bottom
                                    oblate-rim substrate small-sphere sphere large-sphere)
 for s in "${scenes[@]}"; do
-  set -- ${box[$s]}
+  set -- ${FIGURE_BOX[$s]}
   n=$1; c=$2; t=$3; shift 3
   sets=(--set grid.symmetry=none --set time.t_end=$t --set time.output_every=1
         --set time.progress_every=50 --set output.checkpoint_every=0 --set output.snapshot_every=0

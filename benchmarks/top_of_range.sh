@@ -17,19 +17,12 @@ export OMP_NUM_THREADS=1
 here=$(cd "$(dirname "$0")/.." && pwd)
 tables=${TABLES:-$here/docs/data/top-of-range}
 mkdir -p "$out" "$tables"
-declare -A box=(                                  # grid.n, cell.center (or -), t_end, extra sets
-  [two-beads-45]="[64,48,64] - 100"  [two-beads-90]="[64,48,64] - 100"
-  [two-beads-180]="[64,48,64] - 100"
-  [prolate-tip]="[48,48,76] [19.2,19.2,18.4] 60"  [prolate-side]="[48,48,76] [19.2,19.2,18.4] 60"
-  [oblate-bottom]="[48,48,76] [19.2,19.2,18.4] 60"
-  [spherocylinder]="[48,48,72] [19.2,19.2,17.6] 15"
-  [substrate]="[60,60,56] - 45 particles.0.appear_time=30"
-)
+source "$(dirname "$0")/figure_boxes.sh"
 scenes=("$@")
 [ ${#scenes[@]} -gt 0 ] || scenes=(prolate-tip prolate-side oblate-bottom spherocylinder
                                    two-beads-90 two-beads-45 two-beads-180 substrate)
 for s in "${scenes[@]}"; do
-  set -- ${box[$s]}
+  set -- ${FIGURE_BOX[$s]}
   n=$1; c=$2; t=$3; shift 3
   {
     echo "name = \"top-of-range-$s\""
